@@ -1,0 +1,129 @@
+"""Noise network eps_theta(x_k, k, c) of the diffusion actor.
+
+An MLP with Mish activations over [x_k, e(k), c], where e(k) is a sinusoidal embedding of the denoising step
+passed through a small Mish MLP (the DIPO/QVPO layout; QSM's raw-integer Fourier input is badly scaled at
+T = 100, see /work/shared/reference/algorithms.md, 1.5) and c is the actor encoder's output.
+
+Speed: the first layer is split as W [x; e; c] + b = W_x x + (W_e e(k) + b) + W_c c. The time part is a (T, H)
+table, the condition part is computed once per action, so one denoising step costs one (B, A) x (A, H) product
+plus the hidden layers. `bind` returns that cached closure for the sampler.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from colson.nets.schedule import Schedule
+
+
+@dataclass(frozen=True)
+class DenoiserConfig:
+    """Noise-network shape and diffusion chain."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of the Mish MLP (measured against (256, 256, 256) in benchmarks/train_throughput.py)."""
+    time_embed_dim: int = 32
+    """Width of the sinusoidal step embedding and of its MLP output."""
+    num_steps: int = 100
+    """Denoising steps T (paper: 100)."""
+    beta_min: float = 0.1
+    """VP schedule b_min."""
+    beta_max: float = 10.0
+    """VP schedule b_max; alpha_bar_T = exp(-(b_min + b_max) / 2)."""
+
+    def __post_init__(self) -> None:
+        if not self.hidden or any((not isinstance(h, int)) or h < 1 for h in self.hidden):
+            raise ValueError(f"hidden must be a non-empty list of positive integers; got {self.hidden!r}")
+        if not (isinstance(self.time_embed_dim, int) and self.time_embed_dim >= 2 and self.time_embed_dim % 2 == 0):
+            raise ValueError(f"time_embed_dim must be an even integer >= 2; got {self.time_embed_dim!r}")
+        if not (isinstance(self.num_steps, int) and self.num_steps >= 1):
+            raise ValueError(f"num_steps must be an integer >= 1; got {self.num_steps!r}")
+        if not (0 < self.beta_min < self.beta_max):
+            raise ValueError(f"need 0 < beta_min < beta_max; got {self.beta_min}, {self.beta_max}")
+
+
+def sinusoidal_embedding(k: torch.Tensor, dim: int) -> torch.Tensor:
+    """(K,) step indices -> (K, dim) [sin, cos] features with geometric frequencies 1 .. 1e-4."""
+    half = dim // 2
+    freqs = torch.exp(-math.log(1e4) * torch.arange(half, dtype=torch.float32) / max(half - 1, 1))  # (half,)
+    arg = k.to(torch.float32).unsqueeze(-1) * freqs  # (K, half)
+    return torch.cat([arg.sin(), arg.cos()], dim=-1)  # (K, dim)
+
+
+class NoiseNet(nn.Module):
+    """eps_theta(x_k, k, c) -> (B, A)."""
+
+    def __init__(self, cfg: DenoiserConfig, cond_dim: int, action_dim: int = 2):
+        super().__init__()
+        self.cfg = cfg
+        self.action_dim = action_dim
+        e = cfg.time_embed_dim
+        self.time_mlp = nn.Sequential(nn.Linear(e, 2 * e), nn.Mish(), nn.Linear(2 * e, e))
+        h0 = cfg.hidden[0]
+        # First layer split by input block (see the module docstring); x gets no bias, the time block carries it.
+        self.in_x = nn.Linear(action_dim, h0, bias=False)
+        self.in_t = nn.Linear(e, h0)
+        self.in_c = nn.Linear(cond_dim, h0, bias=False)
+        layers = []
+        for a, b in zip(cfg.hidden[:-1], cfg.hidden[1:]):
+            layers.append(nn.Linear(a, b))
+        self.hidden = nn.ModuleList(layers)
+        self.out = nn.Linear(cfg.hidden[-1], action_dim)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        # Xavier-uniform on every layer (as the QSM code), zero biases; a small output layer starts eps near 0.
+        for m in self.modules():
+            if isinstance(m, nn.Linear):
+                nn.init.xavier_uniform_(m.weight)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+        self.out.weight.data.mul_(0.1)
+
+    def time_table(self, timesteps: torch.Tensor) -> torch.Tensor:
+        """(K,) step indices -> (K, H0) first-layer time contribution including the bias."""
+        emb = sinusoidal_embedding(timesteps, self.cfg.time_embed_dim)
+        return self.in_t(self.time_mlp(emb))  # (K, H0)
+
+    def _trunk(self, h: torch.Tensor) -> torch.Tensor:
+        h = F.mish(h)
+        for layer in self.hidden:
+            h = F.mish(layer(h))
+        return self.out(h)
+
+    def forward(self, x: torch.Tensor, k: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """Training-time call.
+
+        Args:
+            x: (B, A) noised actions.
+            k: (B,) int64 step indices.
+            cond: (B, C) encoder output.
+
+        Returns:
+            (B, A) noise (score) prediction.
+        """
+        h = self.in_x(x) + self.time_table(k) + self.in_c(cond)  # (B, H0)
+        return self._trunk(h)
+
+    def bind(self, cond: torch.Tensor, schedule: Schedule):
+        """Cache the condition and time parts of the first layer for one sampling call.
+
+        Args:
+            cond: (B, C) encoder output, computed once per action.
+            schedule: the chain to be run; its `timesteps` map chain positions to network steps.
+
+        Returns:
+            eps_fn(x (B, A), j) -> (B, A) for `colson.nets.schedule.sample`, j the chain position.
+        """
+        bias = self.time_table(schedule.timesteps).unsqueeze(1) + self.in_c(cond).unsqueeze(0)  # (K, B, H0)
+        w_x = self.in_x.weight.t()  # (A, H0)
+
+        def eps_fn(x: torch.Tensor, j: int) -> torch.Tensor:
+            return self._trunk(torch.addmm(bias[j], x, w_x))
+
+        return eps_fn

@@ -1,0 +1,186 @@
+"""Noise schedule, forward noising and the reverse (ancestral) sampler with a guidance hook.
+
+The chain is the discrete DDPM of Ho et al. (2020) with the variance-preserving (VP) beta schedule of
+Song et al. (2021), the default of the official QSM code (see /work/shared/reference/algorithms.md, 1.5):
+
+    beta_k = 1 - exp(-b_min / T - (b_max - b_min) (2k - 1) / (2 T^2)),   k = 1..T,  b_min = 0.1, b_max = 10.
+
+It discretises the same continuous SDE for every T, so alpha_bar_T = exp(-(b_min + b_max) / 2) = 6.4e-3 whatever
+T is (T-invariant), and a chain respaced to fewer steps stays close to the full one.
+
+Index convention: arrays are 0-indexed, entry k (0..T-1) is the paper's step tau = k + 1. The network sees k.
+
+Reverse step (paper Algorithm 2, one iteration), with eps = eps_theta(x_k, k, c):
+
+    (S1) x0_hat = (x_k - sqrt(1 - abar_k) eps) / sqrt(abar_k)
+    (S2) x0_hat <- x0_hat - sigma_k * sum_j w_j grad_{x_k} J_j(x0_hat)         (guidance, optional)
+    (S3) mu_k = beta_k sqrt(abar_{k-1}) / (1 - abar_k) x0_hat + sqrt(alpha_k) (1 - abar_{k-1}) / (1 - abar_k) x_k
+    (S4) x_{k-1} = clip(mu_k + sigma_k z, -1, 1),   sigma_k^2 = beta_k (1 - abar_{k-1}) / (1 - abar_k)
+
+Without guidance, (S1)+(S3) equal the familiar (x_k - beta_k / sqrt(1 - abar_k) eps) / sqrt(alpha_k); the fast
+path folds them into two precomputed coefficients. x0_hat itself is never clipped: with QSM eps_theta is trained
+onto -alpha grad_a Q rather than onto injected noise, so x0_hat is a guidance handle, not a data estimate; only
+the iterate x is clipped to the action box, as in the QSM sampler.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch
+
+GuidanceTerm = tuple[Callable[[torch.Tensor, int], torch.Tensor], float]
+"""(cost_fn, weight): cost_fn(x0_hat (B, A), k) -> (B,) cost J to be lowered."""
+
+
+def vp_betas(num_steps: int, beta_min: float = 0.1, beta_max: float = 10.0) -> torch.Tensor:
+    """VP betas for k = 1..T, returned 0-indexed as a (T,) float64 tensor."""
+    k = torch.arange(1, num_steps + 1, dtype=torch.float64)
+    t = num_steps
+    return 1.0 - torch.exp(-beta_min / t - 0.5 * (beta_max - beta_min) * (2 * k - 1) / t**2)
+
+
+@dataclass
+class Schedule:
+    """Precomputed per-step coefficients (float32, 0-indexed) of a possibly respaced chain.
+
+    `timesteps[j]` is the network's step index for chain position j (identity for the full chain); all other
+    arrays hold the coefficients of chain position j, computed from the cumulative products so that a respaced
+    chain uses beta'_j = 1 - abar_{tau_j} / abar_{tau_{j-1}}.
+    """
+
+    timesteps: torch.Tensor
+    """(K,) int64 network step indices, increasing."""
+    betas: torch.Tensor
+    alphas_bar: torch.Tensor
+    alphas_bar_prev: torch.Tensor
+    sigmas: torch.Tensor
+    """(K,) posterior standard deviations (zero at the last step)."""
+    coef_x0: torch.Tensor
+    """(K,) weight of x0_hat in the posterior mean (S3)."""
+    coef_xk: torch.Tensor
+    """(K,) weight of x_k in the posterior mean (S3)."""
+    fast_x: torch.Tensor
+    """(K,) mu = fast_x * x_k + fast_eps * eps, (S1)+(S3) folded."""
+    fast_eps: torch.Tensor
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.timesteps.shape[0])
+
+    @classmethod
+    def from_alphas_bar(cls, alphas_bar: torch.Tensor, timesteps: torch.Tensor) -> "Schedule":
+        abar = alphas_bar.to(torch.float64)
+        abar_prev = torch.cat([torch.ones(1, dtype=torch.float64), abar[:-1]])
+        betas = 1.0 - abar / abar_prev
+        alphas = 1.0 - betas
+        post_var = betas * (1.0 - abar_prev) / (1.0 - abar)
+        coef_x0 = betas * abar_prev.sqrt() / (1.0 - abar)
+        coef_xk = alphas.sqrt() * (1.0 - abar_prev) / (1.0 - abar)
+        fast_x = coef_x0 / abar.sqrt() + coef_xk
+        fast_eps = -coef_x0 * (1.0 - abar).sqrt() / abar.sqrt()
+        f32 = lambda v: v.to(torch.float32)  # noqa: E731
+        return cls(timesteps=timesteps.to(torch.int64), betas=f32(betas), alphas_bar=f32(abar),
+                   alphas_bar_prev=f32(abar_prev), sigmas=f32(post_var.clamp_min(0).sqrt()), coef_x0=f32(coef_x0),
+                   coef_xk=f32(coef_xk), fast_x=f32(fast_x), fast_eps=f32(fast_eps))
+
+    @classmethod
+    def vp(cls, num_steps: int, beta_min: float = 0.1, beta_max: float = 10.0) -> "Schedule":
+        betas = vp_betas(num_steps, beta_min, beta_max)
+        return cls.from_alphas_bar(torch.cumprod(1.0 - betas, 0), torch.arange(num_steps))
+
+    def respace(self, num_steps: int) -> "Schedule":
+        """A chain over `num_steps` evenly spaced steps of this one (always keeping the first and the last).
+
+        Used only for the bootstrap action of the critic target (QSMConfig.target_sampling_steps).
+        """
+        full = self.num_steps
+        if not 1 <= num_steps <= full:
+            raise ValueError(f"respaced steps must be in 1..{full}; got {num_steps}")
+        if num_steps == full:
+            return self
+        idx = torch.linspace(0, full - 1, num_steps).round().to(torch.int64).unique()  # (K',)
+        return Schedule.from_alphas_bar(self.alphas_bar.to(torch.float64)[idx], self.timesteps[idx])
+
+
+def q_sample(x0: torch.Tensor, k: torch.Tensor, noise: torch.Tensor, schedule: Schedule) -> torch.Tensor:
+    """Forward noising x_k = sqrt(abar_k) x0 + sqrt(1 - abar_k) noise.
+
+    Args:
+        x0: (B, A) clean actions.
+        k: (B,) int64 chain positions (0-indexed).
+        noise: (B, A) standard normal draws.
+        schedule: the full (not respaced) schedule.
+
+    Returns:
+        (B, A) noised actions.
+    """
+    abar = schedule.alphas_bar.to(x0.device)[k].unsqueeze(-1)  # (B, 1)
+    return abar.sqrt() * x0 + (1.0 - abar).sqrt() * noise
+
+
+EpsFn = Callable[[torch.Tensor, int], torch.Tensor]
+"""eps_fn(x_k (B, A), j) -> (B, A), j the chain position (the caller maps it to the network step)."""
+
+
+def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: torch.Tensor | None = None,
+           generator: torch.Generator | None = None, guidance: Sequence[GuidanceTerm] | None = None,
+           noise_scale: float = 1.0, return_x0_hats: bool = False, dtype: torch.dtype = torch.float32):
+    """Run the reverse chain from x_K ~ N(0, I) down to x_0.
+
+    Args:
+        eps_fn: the noise network with its condition already bound (see `NoiseNet.bind`).
+        schedule: full or respaced schedule.
+        shape: (B, A).
+        noise: optional (K + 1, B, A) standard normal draws: index 0 is x_K, index j + 1 the noise of chain
+            position K - 1 - j in execution order. Injecting it makes sampling deterministic.
+        generator: used for the draws when `noise` is None.
+        guidance: optional (cost_fn, weight) terms applied as step (S2).
+        noise_scale: multiplies the per-step noise (1 = DDPM ancestral sampling, 0 = posterior-mean chain).
+        return_x0_hats: also return each step's x0_hat (before guidance), in execution order.
+
+    Returns:
+        (B, A) actions in [-1, 1], and with `return_x0_hats` a (K, B, A) tensor as well.
+    """
+    num = schedule.num_steps
+    if noise is None:
+        noise = torch.randn((num + 1, *shape), generator=generator, dtype=dtype)
+    elif noise.shape != (num + 1, *shape):
+        raise ValueError(f"noise must have shape {(num + 1, *shape)}; got {tuple(noise.shape)}")
+    # Per-step noise is scaled once up front: (K, B, A), row j for execution step j.
+    steps = torch.arange(num - 1, -1, -1)
+    scaled = noise[1:] * (schedule.sigmas[steps] * noise_scale).view(num, 1, 1).to(noise.dtype)  # (K, B, A)
+    x = noise[0].clone()
+    x0_hats = [] if return_x0_hats else None
+    slow = bool(guidance) or return_x0_hats
+    for row, j in enumerate(steps.tolist()):
+        if not slow:
+            eps = eps_fn(x, j)
+            # (S1)+(S3)+(S4) folded: x <- clip(fast_x x + fast_eps eps + sigma z).
+            x = torch.add(scaled[row], x, alpha=float(schedule.fast_x[j]))
+            x.add_(eps, alpha=float(schedule.fast_eps[j])).clamp_(-1.0, 1.0)
+            continue
+        abar = float(schedule.alphas_bar[j])
+        if guidance:
+            with torch.inference_mode(False), torch.enable_grad():
+                xk = x.detach().clone().requires_grad_(True)
+                x0_hat = (xk - math.sqrt(1.0 - abar) * eps_fn(xk, j)) / math.sqrt(abar)  # (S1)
+                if x0_hats is not None:
+                    x0_hats.append(x0_hat.detach().clone())
+                total = x0_hat.new_zeros(x0_hat.shape[0])
+                for cost_fn, weight in guidance:
+                    total = total + weight * cost_fn(x0_hat, j)
+                (grad,) = torch.autograd.grad(total.sum(), xk)
+                x0_hat = x0_hat.detach() - float(schedule.sigmas[j]) * grad  # (S2)
+            xk = xk.detach()
+        else:
+            xk = x
+            x0_hat = (xk - math.sqrt(1.0 - abar) * eps_fn(xk, j)) / math.sqrt(abar)  # (S1)
+            x0_hats.append(x0_hat.clone())
+        mu = float(schedule.coef_x0[j]) * x0_hat + float(schedule.coef_xk[j]) * xk  # (S3)
+        x = (mu + scaled[row]).clamp_(-1.0, 1.0)  # (S4)
+    if return_x0_hats:
+        return x, torch.stack(x0_hats)  # (K, B, A)
+    return x

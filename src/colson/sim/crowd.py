@@ -1,0 +1,171 @@
+"""The functional crowd simulator: initial state, step and observation over a batch, no hidden state.
+
+`Crowd` holds only what never changes within a run (parameters, walls, ORCA's obstacle structure);
+`CrowdState` holds everything that does. `Crowd.step` composes the kernels in CrowdNav's order:
+pedestrian velocities from the state at the start of the step, then reward and outcome (timeout, collision,
+success, discomfort), then integration. Autoreset is not done here: `BatchedCrowdEnv` resets ended
+environments in the same step (see env.py), evaluation instead retires them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from colson.sim import kernels
+from colson.sim.orca import build_obstacles, orca_work
+from colson.sim.scenarios import Episode, scenario_walls
+from colson.sim.state import CrowdState, Observation, SimParams, Walls
+
+
+@dataclass
+class StepOut:
+    """What one step returns besides the new state; every array has a leading batch axis B."""
+
+    reward: np.ndarray  # (B,) float64
+    outcome: np.ndarray  # (B,) int8 Outcome; RUNNING when the episode goes on
+    collision_kind: np.ndarray  # (B,) int8 CollisionKind
+    dmin: np.ndarray  # (B,) float64 closest swept surface distance to a pedestrian this step (m)
+    danger: np.ndarray  # (B,) bool: the discomfort branch applied
+    robot_step_vel: np.ndarray  # (B, 2) float64 world-frame velocity the robot executed
+
+    @property
+    def terminated(self) -> np.ndarray:
+        return (self.outcome == kernels.SUCCESS) | (self.outcome == kernels.COLLISION)
+
+    @property
+    def truncated(self) -> np.ndarray:
+        return self.outcome == kernels.TIMEOUT
+
+
+class Crowd:
+    """Static part of a simulation: parameters, walls and the arrays the kernels take."""
+
+    def __init__(self, params: SimParams, walls: Walls | None = None):
+        self.params = params
+        self.walls = scenario_walls(params) if walls is None else walls
+        self.segments = self.walls.segments
+        self.obstacles = build_obstacles(self.walls.polygons)
+        sf = params.social_force
+        self._sf = (sf.tau, sf.desired_speed, sf.v0, sf.sigma, sf.speed_cap_factor * sf.desired_speed,
+                    math.cos(math.radians(sf.fov_deg / 2.0)), sf.out_of_view_weight, sf.fd_step, sf.wall_u0,
+                    sf.wall_range)
+        o = params.orca
+        self._orca = (o.radius_margin, o.neighbor_dist, o.max_neighbors, o.time_horizon, o.time_horizon_obst)
+        ob = self.obstacles
+        self._obst = (ob.point, ob.direction, ob.next, ob.prev, ob.convex, ob.tree,
+                      *orca_work(len(ob.point), o.max_neighbors))
+        scale = params.discomfort_penalty_factor * (params.dt if params.discomfort_dt_factor else 1.0)
+        self._discomfort_scale = scale
+
+    # ---------------------------------------------------------------- state
+    def initial_state(self, episodes: list[Episode], cases: np.ndarray, num_slots: int | None = None) -> CrowdState:
+        """Stack generated episodes into a batch; pedestrian slots are padded to `num_slots` and masked."""
+        B = len(episodes)
+        N = max([len(e.human_pos) for e in episodes] + [num_slots or 0])
+        state = CrowdState(
+            robot_pos=np.zeros((B, 2)), robot_vel=np.zeros((B, 2)),
+            robot_theta=np.full(B, math.pi / 2), robot_goal=np.zeros((B, 2)),
+            human_pos=np.zeros((B, N, 2)), human_vel=np.zeros((B, N, 2)), human_goal=np.zeros((B, N, 2)),
+            human_mask=np.zeros((B, N), bool), time=np.zeros(B), case=np.asarray(cases, np.int64).copy(),
+            target=np.full(B, -1, np.int64), target_prev_pos=np.full((B, 2), np.nan))
+        for b, e in enumerate(episodes):
+            write_episode(state, b, e)
+        return state
+
+    # ---------------------------------------------------------------- step
+    def step(self, state: CrowdState, actions: np.ndarray) -> StepOut:
+        """Advance every environment of `state` by one step, in place. `actions` (B, 2) as in SimParams.kinematics.
+
+        Holonomic actions are world-frame velocities (m/s), clipped radially to v_pref; unicycle actions are
+        (speed, heading change), clipped to [-v_pref, v_pref] and [-max_rotation, max_rotation].
+        """
+        p = self.params
+        B = state.batch_size
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (B, 2):
+            raise ValueError(f"actions must have shape ({B}, 2); got {actions.shape}")
+        holonomic = p.kinematics == "holonomic"
+        clipped = np.empty((B, 2))
+        kernels.clip_actions(actions, p.robot_v_pref, p.max_rotation, holonomic, clipped)
+        step_vel = np.empty((B, 2))
+        new_theta = np.empty(B)
+        kernels.robot_velocity(clipped, state.robot_theta, holonomic, step_vel, new_theta)
+
+        new_hvel = np.empty_like(state.human_vel)
+        kernels.human_velocities(
+            state.human_pos, state.human_vel, state.human_goal, state.human_mask, state.robot_pos,
+            state.robot_vel, state.robot_goal, p.robot_visible, p.human_model == "sf", p.human_radius,
+            p.robot_radius, p.human_v_pref, *self._orca, p.dt, *self._obst, self.segments, *self._sf, new_hvel)
+
+        reward = np.empty(B)
+        outcome = np.empty(B, np.int8)
+        kind = np.empty(B, np.int8)
+        dmin = np.empty(B)
+        danger = np.empty(B, bool)
+        kernels.reward_and_outcome(
+            state.time, state.robot_pos, step_vel, state.robot_goal, state.human_pos, state.human_vel,
+            state.human_mask, self.segments, p.dt, p.time_limit, p.robot_radius, p.human_radius,
+            p.discomfort_dist, self._discomfort_scale, p.success_reward, p.collision_penalty,
+            reward, outcome, kind, dmin, danger)
+
+        has_target = state.target >= 0
+        if has_target.any():
+            rows = np.nonzero(has_target)[0]
+            state.target_prev_pos[rows] = state.human_pos[rows, state.target[rows]]
+        kernels.transition(state.robot_pos, state.robot_vel, state.robot_theta, step_vel, new_theta,
+                           state.human_pos, state.human_vel, state.human_mask, new_hvel, state.time, p.dt)
+        return StepOut(reward, outcome, kind, dmin, danger, step_vel)
+
+    # ---------------------------------------------------------------- observation and the ORCA robot
+    def observe(self, state: CrowdState) -> Observation:
+        B, N = state.batch_size, state.num_slots
+        robot = np.empty((B, 5))
+        humans = np.empty((B, N, 4))
+        wall = np.empty((B, 2))
+        kernels.observe(state.robot_pos, state.robot_vel, state.robot_theta, state.robot_goal, state.human_pos,
+                        state.human_vel, state.human_mask, self.segments, robot, humans, wall)
+        return Observation(robot=robot.astype(np.float32), humans=humans.astype(np.float32),
+                           mask=state.human_mask.copy(), robot_pos=state.robot_pos.copy(), wall_point=wall,
+                           target_prev_pos=state.target_prev_pos.copy())
+
+    def orca_actions(self, state: CrowdState) -> np.ndarray:
+        """(B, 2) velocities the ORCA robot would take now (holonomic; a unicycle robot gets speed and turn)."""
+        p = self.params
+        out = np.empty((state.batch_size, 2))
+        margin, nd, mn, th, tho = self._orca
+        kernels.orca_robot_actions(
+            state.human_pos, state.human_vel, state.human_mask, state.robot_pos, state.robot_vel,
+            state.robot_goal, p.human_radius, p.robot_radius, p.robot_v_pref, margin, p.orca.robot_safety_space,
+            nd, mn, th, tho, p.dt, *self._obst, out)
+        if p.kinematics == "unicycle":
+            heading = np.arctan2(out[:, 1], out[:, 0])
+            turn = (heading - state.robot_theta + np.pi) % (2 * np.pi) - np.pi
+            out = np.stack([np.hypot(out[:, 0], out[:, 1]), np.clip(turn, -p.max_rotation, p.max_rotation)], 1)
+        return out
+
+
+def write_episode(state: CrowdState, b: int, e: Episode) -> None:
+    """Put a freshly generated episode into row b (the masked select of an autoreset)."""
+    n = len(e.human_pos)
+    state.robot_pos[b] = e.robot_pos
+    state.robot_goal[b] = e.robot_goal
+    state.robot_vel[b] = 0.0
+    state.robot_theta[b] = math.pi / 2
+    state.human_pos[b] = 0.0
+    state.human_vel[b] = 0.0
+    state.human_goal[b] = 0.0
+    state.human_mask[b] = False
+    state.human_pos[b, :n] = e.human_pos
+    state.human_goal[b, :n] = e.human_goal
+    state.human_mask[b, :n] = True
+    state.time[b] = 0.0
+    state.target[b] = e.target
+    state.target_prev_pos[b] = e.human_pos[e.target] if e.target >= 0 else np.nan
+
+
+def take(state: CrowdState, index: np.ndarray) -> CrowdState:
+    """Rows `index` of a state (a copy), used to drop finished episodes from an evaluation batch."""
+    return CrowdState(**{f.name: getattr(state, f.name)[index] for f in fields(state)})

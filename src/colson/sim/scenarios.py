@@ -1,0 +1,207 @@
+"""Episode generators: where the robot and pedestrians start and where they go.
+
+Every case is generated from numpy's legacy MT19937 stream seeded with `SPLIT_SEED_BASE[split] + case`, and the
+draws are consumed in CrowdNav's order (per attempt: angle, noise_x, noise_y), rejected attempts included, so
+test case i here is test case i of the paper. The uniform stream is drawn in blocks and the rejection loop runs
+compiled: `RandomState(seed).random_sample(k)` yields the same doubles as k successive `np.random.random()` calls.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from colson.sim.state import SPLIT_SEED_BASE, SPLIT_SIZE, SPLITS, SimParams, Walls
+
+_BLOCK = 4096
+
+
+@dataclass
+class Episode:
+    """One generated case (world frame, metres)."""
+
+    robot_pos: np.ndarray  # (2,)
+    robot_goal: np.ndarray  # (2,)
+    human_pos: np.ndarray  # (N, 2)
+    human_goal: np.ndarray  # (N, 2)
+    target: int = -1
+
+
+def case_seed(split: str, case: int) -> int:
+    """The legacy-RNG seed of a case: test i -> 1000 + i (CrowdNav), val i -> i, train i -> 10^6 + i."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
+    if not (0 <= case < SPLIT_SIZE[split]):
+        raise ValueError(f"case must be in 0..{SPLIT_SIZE[split] - 1} for split {split!r}; got {case}")
+    return SPLIT_SEED_BASE[split] + case
+
+
+@njit(cache=True)
+def _circle_crossing(u, n, radius, v_pref, min_dist, robot_pos, robot_goal, max_attempts, out_pos, out_goal):
+    """Rejection-sample n circle-crossing pedestrians from the uniform stream u; returns draws used or -1.
+
+    After every `max_attempts` rejections of one pedestrian the spacing shrinks by 10%, so dense crowds
+    terminate; below that count the rule is CrowdNav's exactly.
+    """
+    k = 0
+    for i in range(n):
+        spacing = min_dist
+        rejected = 0
+        while True:
+            if k + 3 > u.shape[0]:
+                return -1
+            angle = u[k] * math.pi * 2.0
+            nx = (u[k + 1] - 0.5) * v_pref
+            ny = (u[k + 2] - 0.5) * v_pref
+            k += 3
+            px = radius * math.cos(angle) + nx
+            py = radius * math.sin(angle) + ny
+            ok = True
+            # the robot first, then the pedestrians placed so far; positions and goals both count
+            for j in range(-1, i):
+                if j < 0:
+                    ax, ay, gx, gy = robot_pos[0], robot_pos[1], robot_goal[0], robot_goal[1]
+                else:
+                    ax, ay, gx, gy = out_pos[j, 0], out_pos[j, 1], out_goal[j, 0], out_goal[j, 1]
+                if (math.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay)) < spacing
+                        or math.sqrt((px - gx) * (px - gx) + (py - gy) * (py - gy)) < spacing):
+                    ok = False
+                    break
+            if ok:
+                break
+            rejected += 1
+            if rejected % max_attempts == 0:
+                spacing *= 0.9
+        out_pos[i, 0] = px
+        out_pos[i, 1] = py
+        out_goal[i, 0] = -px
+        out_goal[i, 1] = -py
+    return k
+
+
+@njit(cache=True)
+def _square_crossing(u, n, width, min_dist, robot_pos, robot_goal, max_attempts, out_pos, out_goal):
+    """CrowdNav's square crossing: start on one half, goal on the other; starts vs positions, goals vs goals."""
+    k = 0
+    for i in range(n):
+        if k + 1 > u.shape[0]:
+            return -1
+        sign = -1.0 if u[k] > 0.5 else 1.0
+        k += 1
+        for phase in range(2):
+            spacing = min_dist
+            rejected = 0
+            while True:
+                if k + 2 > u.shape[0]:
+                    return -1
+                x = u[k] * width * 0.5 * (sign if phase == 0 else -sign)
+                y = (u[k + 1] - 0.5) * width
+                k += 2
+                ok = True
+                for j in range(-1, i):
+                    if phase == 0:
+                        ax = robot_pos[0] if j < 0 else out_pos[j, 0]
+                        ay = robot_pos[1] if j < 0 else out_pos[j, 1]
+                    else:
+                        ax = robot_goal[0] if j < 0 else out_goal[j, 0]
+                        ay = robot_goal[1] if j < 0 else out_goal[j, 1]
+                    if math.sqrt((x - ax) * (x - ax) + (y - ay) * (y - ay)) < spacing:
+                        ok = False
+                        break
+                if ok:
+                    break
+                rejected += 1
+                if rejected % max_attempts == 0:
+                    spacing *= 0.9
+            if phase == 0:
+                out_pos[i, 0] = x
+                out_pos[i, 1] = y
+            else:
+                out_goal[i, 0] = x
+                out_goal[i, 1] = y
+    return k
+
+
+def corridor_walls(params: SimParams) -> Walls:
+    """Two wall slabs flanking the robot's straight path, inner faces at x = +-corridor_width / 2."""
+    half = params.corridor_width / 2.0
+    t = 0.2  # slab thickness (m)
+    y0, y1 = -params.corridor_length / 2.0, params.corridor_length / 2.0
+    left = np.array([[-half - t, y1], [-half - t, y0], [-half, y0], [-half, y1]])  # counter-clockwise
+    right = np.array([[half, y1], [half, y0], [half + t, y0], [half + t, y1]])
+    return Walls((left, right))
+
+
+def scenario_walls(params: SimParams) -> Walls:
+    """The static obstacles of a scenario (none outside the corridor)."""
+    return corridor_walls(params) if params.scenario == "corridor" else Walls()
+
+
+def _draw(seed: int, fill, *args) -> int:
+    rs = np.random.RandomState(seed)
+    u = rs.random_sample(_BLOCK)
+    while True:
+        used = fill(u, *args)
+        if used >= 0:
+            return used
+        u = np.concatenate([u, rs.random_sample(u.shape[0])])
+
+
+def generate(params: SimParams, split: str, case: int) -> Episode:
+    """Generate case `case` of `split` for the scenario in `params`."""
+    seed = case_seed(split, case)
+    r = params.circle_radius
+    robot_pos = np.array([0.0, -r])
+    robot_goal = np.array([0.0, r])
+    n = params.num_humans
+    pos = np.zeros((n, 2))
+    goal = np.zeros((n, 2))
+    spacing = params.human_radius + params.robot_radius + params.discomfort_dist
+    target = -1
+    if params.scenario == "circle_crossing":
+        _draw(seed, _circle_crossing, n, r, params.human_v_pref, spacing, robot_pos, robot_goal,
+              params.max_spawn_attempts, pos, goal)
+    elif params.scenario == "square_crossing":
+        _draw(seed, _square_crossing, n, params.square_width, spacing, robot_pos, robot_goal,
+              params.max_spawn_attempts, pos, goal)
+    elif params.scenario == "corridor":
+        _corridor(np.random.RandomState(seed), params, pos, goal)
+    elif params.scenario == "companion":
+        target = _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal)
+    return Episode(robot_pos, robot_goal, pos, goal, target)
+
+
+def _corridor(rs: np.random.RandomState, params: SimParams, pos: np.ndarray, goal: np.ndarray) -> None:
+    """Pedestrians walk down the corridor toward the robot, staggered in depth, spread across its width."""
+    half = params.corridor_width / 2.0
+    lane = max(half - params.human_radius - 0.1, 0.0)
+    n = len(pos)
+    for i in range(n):
+        while True:
+            x = rs.uniform(-lane, lane)
+            y = params.circle_radius - 1.0 - 1.2 * i + rs.uniform(-0.3, 0.3)
+            if all(np.hypot(x - pos[j, 0], y - pos[j, 1]) >= 2 * params.human_radius + 0.2 for j in range(i)):
+                break
+        pos[i] = (x, y)
+        goal[i] = (rs.uniform(-lane, lane), -params.circle_radius - 1.0)
+
+
+def _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal) -> int:
+    """Pedestrian 0 is the target: it starts just ahead of the robot and walks broadly along its route."""
+    rs = np.random.RandomState(seed)
+    r = params.circle_radius
+    pos[0] = (rs.uniform(-0.8, 0.8), -r + rs.uniform(0.9, 1.3))
+    goal[0] = (rs.uniform(-1.0, 1.0), r + rs.uniform(0.0, 0.5))
+    others_pos = np.zeros((len(pos) - 1, 2))
+    others_goal = np.zeros((len(pos) - 1, 2))
+    if len(pos) > 1:
+        u = rs.random_sample(_BLOCK)
+        while _circle_crossing(u, len(pos) - 1, r, params.human_v_pref, spacing, robot_pos, robot_goal,
+                               params.max_spawn_attempts, others_pos, others_goal) < 0:
+            u = np.concatenate([u, rs.random_sample(u.shape[0])])
+        pos[1:] = others_pos
+        goal[1:] = others_goal
+    return 0
