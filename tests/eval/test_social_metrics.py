@@ -41,7 +41,8 @@ def make_record(robot_pos, human_pos=None, outcome=Outcome.SUCCESS, goal=None, r
         case=0, outcome=int(outcome), collision_kind=int(kind), time=t * DT, rewards=np.zeros(t),
         robot_pos=robot_pos, robot_vel=np.asarray(robot_vel, dtype=float), human_pos=human_pos,
         human_vel=np.asarray(human_vel, dtype=float), dmin=np.full(t, 1.0),
-        goal=np.asarray(robot_pos[-1] if goal is None else goal, dtype=float), human_goal=np.zeros((human_pos.shape[1], 2)),
+        goal=np.asarray(robot_pos[-1] if goal is None else goal, dtype=float),
+        human_goal=np.zeros((human_pos.shape[1], 2)),
         dt=DT, robot_radius=R, human_radius=R, v_pref=1.0, discount=0.9**0.25, wall_polygons=tuple(walls),
         target=target,
     )

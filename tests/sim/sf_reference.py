@@ -65,8 +65,11 @@ def reference_velocities(P, V, G, *, tau=0.5, u0=1.0, v0=10.0, sigma=0.3, speed_
         d = _norm(off)  # (n, S)
         with np.errstate(invalid="ignore", divide="ignore"):
             k = np.where(d > 0, wall_u0 * np.exp(-d / wall_range) / (wall_range * d), 0.0)
+        # Like the package's boundary term: the segment forces are summed first, then added to F.
+        wall = np.zeros((n, 2))
         for s in range(S.shape[0]):
-            F = F + k[:, s, None] * off[:, s]
+            wall = wall + k[:, s, None] * off[:, s]
+        F = F + wall
 
     W = V + dt * F
     nw = _norm(W)

@@ -101,7 +101,7 @@ def test_reference_reproduces_toy_oracle():
 def test_kernel_matches_reference_on_random_scenes(segments):
     rng = np.random.default_rng(7)
     worst = 0.0
-    for n in np.linspace(2, 40, 12).astype(int):
+    for n in rng.integers(2, 41, 20):
         pos, vel, goal = _random_scene(rng, n)
         p_k, v_k = _rollout(pos, vel, goal, 40, segments)
         p_r, v_r = _rollout(pos, vel, goal, 40, segments, step=_reference_step)
@@ -210,6 +210,12 @@ def test_inputs_are_not_mutated():
         assert np.array_equal(x, y)
 
 
+def test_wrapper_rejects_aliased_out():
+    vel = TOY[:, 2:4].copy()
+    with pytest.raises(ValueError, match="share memory"):
+        social_force_velocities(TOY[:, :2], vel, TOY[:, 4:6], PARAMS, DT, out=vel)
+
+
 def test_constants_match_package():
     tau, u0, v0, sigma, cap, cos_fov, oov, h, wall_u0, wall_range = sf_constants(PARAMS)
     assert (tau, u0, v0, sigma, cap, oov, h) == (0.5, 1.0, 10.0, 0.3, 1.3, 0.5, 1e-3)
@@ -221,7 +227,7 @@ def test_constants_match_package():
 
 
 def test_compiles_once():
-    # Lists, integer arrays, Fortran order, integer dt and missing walls must all reach the same signature.
+    # Lists, integer arrays, Fortran order, integer dt, missing walls and an njit caller: one signature.
     social_force_velocities([[0, 0], [1, 1]], np.zeros((2, 2), dtype=np.int64), [[3, 0], [0, 3]], PARAMS, 1)
     social_force_velocities(np.asfortranarray(TOY[:, :2]), TOY[:, 2:4], TOY[:, 4:6], PARAMS, DT, BOX.tolist())
     social_force_velocities(TOY[:, :2], TOY[:, 2:4], TOY[:, 4:6], PARAMS, DT, out=np.empty((3, 2)))

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from colson.nets.denoiser import Mish
 from colson.nets.gnn import CrowdGNN, GNNConfig
 
 
@@ -36,7 +37,7 @@ class Critic(nn.Module):
         sizes = [self.encoder.out_dim + action_dim, *cfg.hidden]
         layers: list[nn.Module] = []
         for a, b in zip(sizes[:-1], sizes[1:]):
-            layers += [nn.Linear(a, b), nn.Mish()]
+            layers += [nn.Linear(a, b), Mish()]
         layers.append(nn.Linear(sizes[-1], 1))
         self.head = nn.Sequential(*layers)
 

@@ -12,13 +12,15 @@ plus the hidden layers. `bind` returns that cached closure for the sampler.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from colson.nets.schedule import Schedule
+from colson.nets.gnn import CrowdGNN, GNNConfig
+from colson.nets.schedule import GuidanceTerm, Schedule, sample
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,28 @@ class DenoiserConfig:
             raise ValueError(f"need 0 < beta_min < beta_max; got {self.beta_min}, {self.beta_max}")
 
 
+_MISH_FORMULA_MIN_NUMEL = 8192
+
+
+def mish(x: torch.Tensor) -> torch.Tensor:
+    """Mish x tanh(softplus(x)), computed as x p / (p + 2) with p = e^x (e^x + 2) on large tensors.
+
+    Same function (to float32 rounding); on this CPU build F.mish is not vectorised and costs about 4x more than
+    the closed form above 8k elements, while below that F.mish's single kernel wins (measured, see
+    benchmarks/train_throughput.py). Written with half of p to save one multiply.
+    """
+    if x.numel() < _MISH_FORMULA_MIN_NUMEL:
+        return F.mish(x)
+    n = torch.exp(x.clamp(max=20.0))  # mish(x) = x to float32 precision above 20
+    half_p = torch.addcmul(n, n, n, value=0.5)  # (e^2x + 2 e^x) / 2
+    return x * half_p / (half_p + 1.0)
+
+
+class Mish(nn.Module):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return mish(x)
+
+
 def sinusoidal_embedding(k: torch.Tensor, dim: int) -> torch.Tensor:
     """(K,) step indices -> (K, dim) [sin, cos] features with geometric frequencies 1 .. 1e-4."""
     half = dim // 2
@@ -63,7 +87,7 @@ class NoiseNet(nn.Module):
         self.cfg = cfg
         self.action_dim = action_dim
         e = cfg.time_embed_dim
-        self.time_mlp = nn.Sequential(nn.Linear(e, 2 * e), nn.Mish(), nn.Linear(2 * e, e))
+        self.time_mlp = nn.Sequential(nn.Linear(e, 2 * e), Mish(), nn.Linear(2 * e, e))
         h0 = cfg.hidden[0]
         # First layer split by input block (see the module docstring); x gets no bias, the time block carries it.
         self.in_x = nn.Linear(action_dim, h0, bias=False)
@@ -91,9 +115,9 @@ class NoiseNet(nn.Module):
         return self.in_t(self.time_mlp(emb))  # (K, H0)
 
     def _trunk(self, h: torch.Tensor) -> torch.Tensor:
-        h = F.mish(h)
+        h = mish(h)
         for layer in self.hidden:
-            h = F.mish(layer(h))
+            h = mish(layer(h))
         return self.out(h)
 
     def forward(self, x: torch.Tensor, k: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
@@ -121,9 +145,48 @@ class NoiseNet(nn.Module):
             eps_fn(x (B, A), j) -> (B, A) for `colson.nets.schedule.sample`, j the chain position.
         """
         bias = self.time_table(schedule.timesteps).unsqueeze(1) + self.in_c(cond).unsqueeze(0)  # (K, B, H0)
+        rows = bias.unbind(0)
         w_x = self.in_x.weight.t()  # (A, H0)
+        # addmm on pre-transposed weights: at B = 1 every op's dispatch cost counts (see the benchmark).
+        hidden = [(layer.bias, layer.weight.t()) for layer in self.hidden]
+        b_out, w_out = self.out.bias, self.out.weight.t()
 
         def eps_fn(x: torch.Tensor, j: int) -> torch.Tensor:
-            return self._trunk(torch.addmm(bias[j], x, w_x))
+            h = mish(torch.addmm(rows[j], x, w_x))
+            for b, w in hidden:
+                h = mish(torch.addmm(b, h, w))
+            return torch.addmm(b_out, h, w_out)
 
         return eps_fn
+
+
+class DiffusionActor(nn.Module):
+    """The policy network: an own crowd encoder, the noise network and the chain that turns them into actions."""
+
+    def __init__(self, cfg: DenoiserConfig, gnn_cfg: GNNConfig, robot_dim: int = 5, human_dim: int = 4,
+                 action_dim: int = 2):
+        super().__init__()
+        self.encoder = CrowdGNN(gnn_cfg, robot_dim, human_dim)
+        self.eps_net = NoiseNet(cfg, self.encoder.out_dim, action_dim)
+        self.schedule = Schedule.vp(cfg.num_steps, cfg.beta_min, cfg.beta_max)
+        self.action_dim = action_dim
+
+    def sample(self, robot: torch.Tensor, humans: torch.Tensor, mask: torch.Tensor, *,
+               schedule: Schedule | None = None, generator: torch.Generator | None = None,
+               noise: torch.Tensor | None = None, guidance: Sequence[GuidanceTerm] | None = None,
+               noise_scale: float = 1.0, return_x0_hats: bool = False):
+        """Draw one action per state; the encoder runs once, not once per denoising step.
+
+        Args:
+            robot: (B, 5); humans: (B, N, 4); mask: (B, N) bool.
+            schedule: defaults to the full T-step chain (a respaced one only for critic targets).
+            generator, noise, guidance, noise_scale, return_x0_hats: see `colson.nets.schedule.sample`.
+
+        Returns:
+            (B, A) actions in [-1, 1] (and (K, B, A) x0_hats with `return_x0_hats`).
+        """
+        schedule = self.schedule if schedule is None else schedule
+        cond = self.encoder(robot, humans, mask)  # (B, E)
+        eps_fn = self.eps_net.bind(cond, schedule)
+        return sample(eps_fn, schedule, (robot.shape[0], self.action_dim), noise=noise, generator=generator,
+                      guidance=guidance, noise_scale=noise_scale, return_x0_hats=return_x0_hats)

@@ -154,14 +154,15 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
     scaled = noise[1:] * (schedule.sigmas[steps] * noise_scale).view(num, 1, 1).to(noise.dtype)  # (K, B, A)
     x = noise[0].clone()
     x0_hats = [] if return_x0_hats else None
-    slow = bool(guidance) or return_x0_hats
-    for row, j in enumerate(steps.tolist()):
-        if not slow:
+    if not guidance and not return_x0_hats:
+        # Fast path, (S1)+(S3)+(S4) folded: x <- clip(fast_x x + fast_eps eps + sigma z). Coefficients as Python
+        # floats and the noise as a list of rows: per-step tensor indexing costs as much as a small matmul here.
+        fast_x, fast_eps = schedule.fast_x.tolist(), schedule.fast_eps.tolist()
+        for z, j in zip(scaled.unbind(0), steps.tolist()):
             eps = eps_fn(x, j)
-            # (S1)+(S3)+(S4) folded: x <- clip(fast_x x + fast_eps eps + sigma z).
-            x = torch.add(scaled[row], x, alpha=float(schedule.fast_x[j]))
-            x.add_(eps, alpha=float(schedule.fast_eps[j])).clamp_(-1.0, 1.0)
-            continue
+            x = torch.add(z, x, alpha=fast_x[j]).add_(eps, alpha=fast_eps[j]).clamp_(-1.0, 1.0)
+        return x
+    for row, j in enumerate(steps.tolist()):
         abar = float(schedule.alphas_bar[j])
         if guidance:
             with torch.inference_mode(False), torch.enable_grad():

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+import numba
 import numpy as np
 
 from colson.sim import kernels
@@ -55,8 +56,8 @@ class Crowd:
         o = params.orca
         self._orca = (o.radius_margin, o.neighbor_dist, o.max_neighbors, o.time_horizon, o.time_horizon_obst)
         ob = self.obstacles
-        self._obst = (ob.point, ob.direction, ob.next, ob.prev, ob.convex, ob.tree,
-                      *orca_work(len(ob.point), o.max_neighbors))
+        self._obst = (ob.point, ob.direction, ob.next, ob.prev, ob.convex, ob.tree)
+        self._work = orca_work(len(ob.point), o.max_neighbors)
         scale = params.discomfort_penalty_factor * (params.dt if params.discomfort_dt_factor else 1.0)
         self._discomfort_scale = scale
 
@@ -98,7 +99,8 @@ class Crowd:
         kernels.human_velocities(
             state.human_pos, state.human_vel, state.human_goal, state.human_mask, state.robot_pos,
             state.robot_vel, state.robot_goal, p.robot_visible, p.human_model == "sf", p.human_radius,
-            p.robot_radius, p.human_v_pref, *self._orca, p.dt, *self._obst, self.segments, *self._sf, new_hvel)
+            p.robot_radius, p.human_v_pref, *self._orca, p.dt, *self._obst, self.segments, *self._sf,
+            numba.get_num_threads(), new_hvel)
 
         reward = np.empty(B)
         outcome = np.empty(B, np.int8)
@@ -139,7 +141,7 @@ class Crowd:
         kernels.orca_robot_actions(
             state.human_pos, state.human_vel, state.human_mask, state.robot_pos, state.robot_vel,
             state.robot_goal, p.human_radius, p.robot_radius, p.robot_v_pref, margin, p.orca.robot_safety_space,
-            nd, mn, th, tho, p.dt, *self._obst, out)
+            nd, mn, th, tho, p.dt, *self._obst, *self._work, out)
         if p.kinematics == "unicycle":
             heading = np.arctan2(out[:, 1], out[:, 0])
             turn = (heading - state.robot_theta + np.pi) % (2 * np.pi) - np.pi

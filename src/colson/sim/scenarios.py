@@ -16,7 +16,7 @@ from numba import njit
 
 from colson.sim.state import SPLIT_SEED_BASE, SPLIT_SIZE, SPLITS, SimParams, Walls
 
-_BLOCK = 4096
+_RNG = np.random.RandomState(0)  # reseeded per case: constructing a RandomState costs ~400 us, seed() ~3 us
 
 
 @dataclass
@@ -140,9 +140,14 @@ def scenario_walls(params: SimParams) -> Walls:
     return corridor_walls(params) if params.scenario == "corridor" else Walls()
 
 
-def _draw(seed: int, fill, *args) -> int:
-    rs = np.random.RandomState(seed)
-    u = rs.random_sample(_BLOCK)
+def _legacy(seed: int) -> np.random.RandomState:
+    _RNG.seed(seed)
+    return _RNG
+
+
+def _draw(rs: np.random.RandomState, block: int, fill, *args) -> int:
+    """Run a rejection sampler on rs's uniform stream, extending the stream until it suffices."""
+    u = rs.random_sample(block)
     while True:
         used = fill(u, *args)
         if used >= 0:
@@ -161,16 +166,18 @@ def generate(params: SimParams, split: str, case: int) -> Episode:
     goal = np.zeros((n, 2))
     spacing = params.human_radius + params.robot_radius + params.discomfort_dist
     target = -1
+    rs = _legacy(seed)
+    block = 12 * n + 16
     if params.scenario == "circle_crossing":
-        _draw(seed, _circle_crossing, n, r, params.human_v_pref, spacing, robot_pos, robot_goal,
+        _draw(rs, block, _circle_crossing, n, r, params.human_v_pref, spacing, robot_pos, robot_goal,
               params.max_spawn_attempts, pos, goal)
     elif params.scenario == "square_crossing":
-        _draw(seed, _square_crossing, n, params.square_width, spacing, robot_pos, robot_goal,
+        _draw(rs, block, _square_crossing, n, params.square_width, spacing, robot_pos, robot_goal,
               params.max_spawn_attempts, pos, goal)
     elif params.scenario == "corridor":
-        _corridor(np.random.RandomState(seed), params, pos, goal)
+        _corridor(rs, params, pos, goal)
     elif params.scenario == "companion":
-        target = _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal)
+        target = _companion(rs, params, robot_pos, robot_goal, spacing, pos, goal)
     return Episode(robot_pos, robot_goal, pos, goal, target)
 
 
@@ -189,19 +196,16 @@ def _corridor(rs: np.random.RandomState, params: SimParams, pos: np.ndarray, goa
         goal[i] = (rs.uniform(-lane, lane), -params.circle_radius - 1.0)
 
 
-def _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal) -> int:
+def _companion(rs, params, robot_pos, robot_goal, spacing, pos, goal) -> int:
     """Pedestrian 0 is the target: it starts just ahead of the robot and walks broadly along its route."""
-    rs = np.random.RandomState(seed)
     r = params.circle_radius
     pos[0] = (rs.uniform(-0.8, 0.8), -r + rs.uniform(0.9, 1.3))
     goal[0] = (rs.uniform(-1.0, 1.0), r + rs.uniform(0.0, 0.5))
     others_pos = np.zeros((len(pos) - 1, 2))
     others_goal = np.zeros((len(pos) - 1, 2))
     if len(pos) > 1:
-        u = rs.random_sample(_BLOCK)
-        while _circle_crossing(u, len(pos) - 1, r, params.human_v_pref, spacing, robot_pos, robot_goal,
-                               params.max_spawn_attempts, others_pos, others_goal) < 0:
-            u = np.concatenate([u, rs.random_sample(u.shape[0])])
+        _draw(rs, 12 * len(pos), _circle_crossing, len(pos) - 1, r, params.human_v_pref, spacing, robot_pos,
+              robot_goal, params.max_spawn_attempts, others_pos, others_goal)
         pos[1:] = others_pos
         goal[1:] = others_goal
     return 0

@@ -17,7 +17,7 @@ the state at the start of the step (a Jacobi update) and dt = 0.25 s:
 
 The caller moves the agents (r_a' = r_a + v_a' dt). Norms are sqrt(x*x + y*y) and every expression keeps the
 spec's operation order, so the only difference from the package is the 1-ulp spread between libm's exp and
-numpy's (section 7), which the finite difference amplifies to about 1e-9 m per episode.
+numpy's (section 7), which the finite difference amplifies to under 1e-9 m per 5-human episode.
 
 The wall term is our extension for the corridor scenario; RGL never passes a boundary (3.6).
 """
@@ -97,12 +97,14 @@ def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, co
     still shapes the others' potentials as a circular one. A zero pre-cap velocity returns 0, as the
     package's min(1, inf) does.
 
-    Walls replace the package's `PedSpacePotential`, which took the closest *sample point* of a boundary
-    polyline: here d is the distance to the closest point of each segment (projection, clamped to its ends),
-    the force carries no field-of-view weight and sums over segments in order. It is the analytic gradient,
-    not the pair term's forward difference: no reference has to be matched, the difference with h = 1e-3
-    steps across the wall (and the kink of d at 0) for agents within h of it, and it needs one exp instead of
-    three. With zero segments the wall branch is skipped and the result is bit-identical to the no-wall model.
+    Walls replace the sampled-boundary closest point of the package's `PedSpacePotential` (the nearest
+    *sample point* of each boundary polyline, spec 3.6) with the closest point of each segment, its
+    projection clamped to the ends, so the push does not depend on how densely a wall is sampled. The force
+    carries no field-of-view weight; the segments' forces are summed in order, then added to F after the
+    pair sum, where the package adds its boundary term. It is the analytic gradient, not the pair term's
+    forward difference: no reference has to be matched, a difference step of h = 1e-3 would cross the wall
+    (and the kink of d at 0) for agents within h of it, and it costs one exp instead of three. With zero
+    segments the wall branch is skipped, so the result is bit-identical to the no-wall model.
 
     Args:
         pos: (M, 2) float64 positions r, M >= n.
@@ -169,7 +171,9 @@ def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, co
 def sf_constants(params: SocialForceParams) -> tuple[float, ...]:
     """The scalar arguments of `sf_velocities` between `segments` and `dt`, in its order.
 
-    Computed the way the package does (cos(200 / 2 / 180 * pi), 1.3 * u0) so the constants match to the bit.
+    Computed the way the package does (cos(200 / 2 / 180 * pi), 1.3 * u0) so the constants match to the bit;
+    that cosine is -0.1736481776669303, one ulp from the -0.17364817766693033 (cos of exactly 100 deg) that the
+    spec prints.
 
     Returns:
         (tau, u0, v0, sigma, speed_cap, cos_half_fov, out_of_view_weight, h, wall_u0, wall_range), all float.
@@ -213,5 +217,7 @@ def social_force_velocities(pos: np.ndarray, vel: np.ndarray, goal: np.ndarray, 
         out = np.empty_like(pos)
     elif out.shape != pos.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
         raise ValueError(f"out must be a C-contiguous float64 array of shape {pos.shape}")
+    elif any(np.may_share_memory(out, x) for x in (pos, vel, goal)):
+        raise ValueError("out must not share memory with pos, vel or goal (the update reads the initial state)")
     sf_velocities(pos, vel, goal, pos.shape[0], segs, *sf_constants(params), float(dt), out)
     return out

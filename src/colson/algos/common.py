@@ -1,0 +1,265 @@
+"""Plumbing shared by the algorithms: observation batching, the action mapping, the replay buffer, Polyak.
+
+Plain functions and one buffer class; every algorithm writes its own update.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
+
+
+@dataclass(frozen=True)
+class ObsSpec:
+    """What an algorithm needs to know about the environment to build its networks and its discount."""
+
+    robot_dim: int = ROBOT_DIM
+    human_dim: int = HUMAN_DIM
+    action_dim: int = 2
+    dt: float = 0.25
+    """Env step (s); the per-step discount is gamma ** (dt * v_pref), CrowdNav's convention."""
+    v_pref: float = 1.0
+    """Robot speed bound (m/s); also the action scale."""
+
+    @classmethod
+    def from_sim(cls, params) -> "ObsSpec":
+        """Build from a `colson.sim.state.SimParams`."""
+        return cls(dt=params.dt, v_pref=params.robot_v_pref)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Actions
+
+
+def action_to_velocity(action: np.ndarray | torch.Tensor, v_pref: float):
+    """Map algorithm actions a in [-1, 1]^2 to world-frame velocities (m/s).
+
+    v = v_pref * a, then clipped radially to the disc |v| <= v_pref. The box is the algorithm's space (diffusion
+    samplers clip to it), the disc is the robot's (the env clips radially too, so doing it here makes the stored
+    action and the executed velocity agree). Corners of the box all map onto the disc's rim.
+
+    Args:
+        action: (B, 2) actions in [-1, 1].
+        v_pref: the robot's maximum speed.
+
+    Returns:
+        (B, 2) velocities, same array type as `action` (numpy float64 for arrays).
+    """
+    if isinstance(action, torch.Tensor):
+        v = v_pref * action
+        norm = v.norm(dim=-1, keepdim=True)
+        return v * torch.clamp(v_pref / norm.clamp_min(1e-12), max=1.0)
+    v = v_pref * np.asarray(action, dtype=np.float64)
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, v_pref / np.maximum(norm, 1e-12))
+
+
+def velocity_to_action(velocity: np.ndarray, v_pref: float) -> np.ndarray:
+    """Inverse of `action_to_velocity` on the disc: a = clip_disc(v) / v_pref (float32), for demonstrations."""
+    v = np.asarray(velocity, dtype=np.float64)
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    v = v * np.minimum(1.0, v_pref / np.maximum(norm, 1e-12))
+    return (v / v_pref).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Observations
+
+
+@dataclass
+class ObsTensors:
+    """The network inputs of an `Observation`, as torch tensors."""
+
+    robot: torch.Tensor
+    """(B, 5) float32."""
+    humans: torch.Tensor
+    """(B, N, 4) float32."""
+    mask: torch.Tensor
+    """(B, N) bool."""
+
+    def __getitem__(self, index) -> "ObsTensors":
+        return ObsTensors(self.robot[index], self.humans[index], self.mask[index])
+
+    @property
+    def batch_size(self) -> int:
+        return self.robot.shape[0]
+
+
+def obs_to_tensors(obs: Observation, device: str | torch.device = "cpu") -> ObsTensors:
+    """Convert the network inputs of a batched `Observation` (zero-copy where dtypes already match)."""
+    return ObsTensors(
+        robot=torch.as_tensor(np.asarray(obs.robot, dtype=np.float32), device=device),
+        humans=torch.as_tensor(np.asarray(obs.humans, dtype=np.float32), device=device),
+        mask=torch.as_tensor(np.asarray(obs.mask, dtype=bool), device=device),
+    )
+
+
+def pad_humans(humans: np.ndarray, mask: np.ndarray, num_slots: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pad (B, N, F) pedestrians and (B, N) mask with masked slots up to `num_slots` (N <= num_slots)."""
+    b, n, f = humans.shape
+    if n > num_slots:
+        raise ValueError(f"observation has {n} pedestrian slots, more than the buffer's {num_slots}")
+    if n == num_slots:
+        return humans, mask
+    out_h = np.zeros((b, num_slots, f), dtype=humans.dtype)
+    out_m = np.zeros((b, num_slots), dtype=bool)
+    out_h[:, :n], out_m[:, :n] = humans, mask
+    return out_h, out_m
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Replay
+
+
+@dataclass
+class Batch:
+    """A sampled minibatch as tensors. `mask` fields are pedestrian masks; `not_done` is the bootstrap mask m."""
+
+    obs: ObsTensors
+    action: torch.Tensor
+    """(B, A) actions in [-1, 1]."""
+    reward: torch.Tensor
+    """(B,)"""
+    next_obs: ObsTensors
+    not_done: torch.Tensor
+    """(B,) float: 0 where the episode terminated (success or collision), 1 otherwise (timeouts bootstrap)."""
+    extra: dict[str, torch.Tensor]
+    """Optional columns, by name."""
+
+
+def transition_columns(num_slots: int, spec: ObsSpec = ObsSpec(),
+                       extra: dict[str, tuple[tuple[int, ...], str]] | None = None) -> dict:
+    """Column layout of a transition buffer: name -> (per-row shape, numpy dtype name).
+
+    Base columns: s (robot, humans, mask), a, r, s', terminated, truncated, episode_id, step_idx. `extra` adds
+    algorithm-specific ones (e.g. DIPO's improved action, QWR's behaviour distribution).
+    """
+    cols = {
+        "robot": ((spec.robot_dim,), "float32"),
+        "humans": ((num_slots, spec.human_dim), "float32"),
+        "mask": ((num_slots,), "bool"),
+        "action": ((spec.action_dim,), "float32"),
+        "reward": ((), "float32"),
+        "next_robot": ((spec.robot_dim,), "float32"),
+        "next_humans": ((num_slots, spec.human_dim), "float32"),
+        "next_mask": ((num_slots,), "bool"),
+        "terminated": ((), "bool"),
+        "truncated": ((), "bool"),
+        "episode_id": ((), "int64"),
+        "step_idx": ((), "int32"),
+    }
+    for name, layout in (extra or {}).items():
+        if name in cols:
+            raise ValueError(f"extra column {name!r} clashes with a base column")
+        cols[name] = layout
+    return cols
+
+
+class ReplayBuffer:
+    """Ring buffer of named columns with a leading row axis, filled in insertion order.
+
+    Rows keep the order they were added in (modulo wrap-around), so per-episode slices stay recoverable through
+    `episode_id` and `step_idx`.
+    """
+
+    def __init__(self, capacity: int, columns: dict[str, tuple[tuple[int, ...], str]]):
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1; got {capacity}")
+        self.capacity = int(capacity)
+        self.columns = {k: (tuple(shape), str(dtype)) for k, (shape, dtype) in columns.items()}
+        self.data = {k: np.zeros((self.capacity, *shape), dtype=dtype) for k, (shape, dtype) in self.columns.items()}
+        self.size = 0
+        self.pos = 0
+        self.total_added = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, **rows: np.ndarray) -> None:
+        """Append a batch of rows; every column must be given, each with the same leading length."""
+        missing = set(self.columns) - set(rows)
+        unknown = set(rows) - set(self.columns)
+        if missing or unknown:
+            raise KeyError(f"add() needs exactly the columns {sorted(self.columns)}; "
+                           f"missing {sorted(missing)}, unknown {sorted(unknown)}")
+        n = len(next(iter(rows.values())))
+        if n == 0:
+            return
+        if n > self.capacity:  # only the newest rows survive
+            rows = {k: v[-self.capacity:] for k, v in rows.items()}
+            n = self.capacity
+        idx = (self.pos + np.arange(n)) % self.capacity  # (n,)
+        for k, v in rows.items():
+            shape, _ = self.columns[k]
+            v = np.asarray(v)
+            if v.shape != (n, *shape):
+                raise ValueError(f"column {k!r}: expected shape {(n, *shape)}, got {v.shape}")
+            self.data[k][idx] = v
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = int(min(self.size + n, self.capacity))
+        self.total_added += n
+
+    def sample_indices(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        return rng.integers(0, self.size, size=batch_size)
+
+    def get(self, idx: np.ndarray) -> dict[str, np.ndarray]:
+        return {k: v[idx] for k, v in self.data.items()}
+
+    def sample(self, batch_size: int, rng: np.random.Generator, device: str | torch.device = "cpu") -> Batch:
+        """Uniform minibatch (with replacement) as a `Batch` of tensors."""
+        return make_batch(self.get(self.sample_indices(batch_size, rng)), device)
+
+    # Persistence: plain arrays, so the buffer can go to .npz without pickling.
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        out = {f"col.{k}": v[: self.size] for k, v in self.data.items()}
+        out["meta"] = np.array([self.capacity, self.size, self.pos, self.total_added], dtype=np.int64)
+        return out
+
+    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        capacity, size, pos, total = (int(v) for v in arrays["meta"])
+        if capacity != self.capacity:
+            raise ValueError(f"replay capacity mismatch: saved {capacity}, configured {self.capacity}")
+        saved = {k[4:] for k in arrays if k.startswith("col.")}
+        if saved != set(self.columns):
+            raise ValueError(f"replay columns mismatch: saved {sorted(saved)}, expected {sorted(self.columns)}")
+        for k in self.columns:
+            v = arrays[f"col.{k}"]
+            if v.shape[1:] != self.data[k].shape[1:]:
+                raise ValueError(f"replay column {k!r}: saved rows of shape {v.shape[1:]}, "
+                                 f"expected {self.data[k].shape[1:]}")
+            self.data[k][:size] = v
+        self.size, self.pos, self.total_added = size, pos, total
+
+
+def make_batch(rows: dict[str, np.ndarray], device: str | torch.device = "cpu") -> Batch:
+    """Turn sampled buffer rows into a `Batch`; columns beyond the base ones go to `extra`."""
+    t = lambda k: torch.as_tensor(rows[k], device=device)  # noqa: E731
+    base = {"robot", "humans", "mask", "action", "reward", "next_robot", "next_humans", "next_mask", "terminated",
+            "truncated", "episode_id", "step_idx"}
+    return Batch(
+        obs=ObsTensors(t("robot"), t("humans"), t("mask")),
+        action=t("action"),
+        reward=t("reward"),
+        next_obs=ObsTensors(t("next_robot"), t("next_humans"), t("next_mask")),
+        not_done=1.0 - t("terminated").to(torch.float32),
+        extra={k: t(k) for k in rows if k not in base},
+    )
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Targets
+
+
+@torch.no_grad()
+def polyak(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None:
+    """theta' <- (1 - tau) theta' + tau theta, in place."""
+    t_params = list(target.parameters())
+    o_params = list(online.parameters())
+    torch._foreach_mul_(t_params, 1.0 - tau)
+    torch._foreach_add_(t_params, o_params, alpha=tau)

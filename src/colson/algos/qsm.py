@@ -1,0 +1,233 @@
+"""Q-score matching (QSM) with the linear alpha annealing of COLSON (QSM-A).
+
+Papers: M. Psenka, A. Escontrela, P. Abbeel, Y. Ma, "Learning a Diffusion Model Policy from Rewards via
+Q-Score Matching", ICML 2024 (arXiv 2312.11752); K. Matsumoto, Y. Tomita, Y. Hyodo, R. Kurazume, "COLSON:
+Controllable Learning-Based Social Navigation via Diffusion-Based Reinforcement Learning" (Algorithm 1 and
+Section "Q-Score Matching and Annealing"). Reference code read, not copied: the official QSM learner
+(`Alescontrela/score_matching_rl`, jaxrl5/agents/score_matching/score_matching_learner.py), as summarised in
+/work/shared/reference/algorithms.md, section 2.1.
+
+Objects: the diffusion actor (own GNN encoder c_pi and noise network eps_theta), twin critics Q_1, Q_2 (each with
+its own GNN) and their Polyak targets Q'_1, Q'_2. No target actor. One `update` on a replay batch (s, a, r, s', m),
+m = 0 where the episode terminated (success or collision) and 1 otherwise (timeouts bootstrap):
+
+    (1) a' = clip(pi_theta(s') + N(0, sigma_t^2), -1, 1),    the current actor's chain, optionally respaced to
+                                                            `target_sampling_steps` steps
+    (2) y  = r + gamma^(dt v_pref) m min_i Q'_i(s', a')
+    (3) L_critic = mean_B (Q_1(s, a) - y)^2 + mean_B (Q_2(s, a) - y)^2
+    (4) k ~ U{0..T-1}, eps ~ N(0, I),  a_k = sqrt(abar_k) a + sqrt(1 - abar_k) eps      (a: the replay action)
+    (5) g  = 1/2 [grad_a Q_1(s, a) + grad_a Q_2(s, a)] at a = a_k, with the critics just updated, no gradient
+    (6) L_score = mean_B mean_A (eps_theta(a_k, k, c_pi(s)) + alpha g)^2
+    (7) Q'_i <- (1 - tau) Q'_i + tau Q_i
+    (8) alpha(e) = alpha_start + (alpha_end - alpha_start) min(1, e / alpha_anneal_episodes), e = finished episodes
+
+Sign convention. COLSON's Algorithm 1 writes ||Psi - alpha grad_a Q||^2 while its Algorithm 2 uses Psi as a noise
+prediction in x0_hat = (x - sqrt(1 - abar) Psi) / sqrt(abar). With that sampler a step moves x by
+-beta_k / sqrt(1 - abar_k) Psi / sqrt(alpha_k); it climbs Q only if Psi points along -grad Q. We therefore use
+the official QSM convention (6): eps_theta is regressed onto -alpha grad_a Q, so Psi = eps_theta and every
+reverse step moves along +grad_a Q. tests/algos/test_qsm.py checks it on a known Q.
+
+Choices where the papers are silent (documented in QSMConfig): mean (not min) of the two critics' gradients as
+in the QSM code; the bootstrap action gets the exploration noise as in the QSM code; alpha is annealed per
+finished episode, since COLSON's budget is counted in episodes.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from colson.algos.common import Batch, ObsSpec, ObsTensors, polyak
+from colson.nets.critic import CriticConfig, TwinCritic
+from colson.nets.denoiser import DenoiserConfig, DiffusionActor
+from colson.nets.gnn import GNNConfig
+from colson.nets.schedule import GuidanceTerm, q_sample
+
+
+@dataclass(frozen=True)
+class QSMConfig:
+    """QSM / QSM-A hyperparameters and network shapes. Defaults: QSM-A as in COLSON."""
+
+    gnn: GNNConfig = field(default_factory=GNNConfig)
+    """Encoder shape (the actor and each critic get their own copy)."""
+    denoiser: DenoiserConfig = field(default_factory=DenoiserConfig)
+    """Noise network and chain (T = 100)."""
+    critic: CriticConfig = field(default_factory=CriticConfig)
+    """Q-head shape."""
+    alpha_start: float = 1.0
+    """alpha at episode 0 (QSM-A: 1; fixed-alpha QSM: set equal to alpha_end)."""
+    alpha_end: float = 400.0
+    """alpha once annealing is over (paper: 400 for QSM and QSM-A)."""
+    alpha_anneal_episodes: int = 100_000
+    """Finished training episodes over which alpha goes linearly from alpha_start to alpha_end."""
+    gamma: float = 0.9
+    """Discount per second at v_pref = 1 (CrowdNav); per step gamma ** (dt * v_pref)."""
+    tau: float = 0.005
+    """Polyak rate of the target critics."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor (encoder and noise network)."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of both critics."""
+    batch_size: int = 256
+    """Replay minibatch size."""
+    exploration_std: float = 0.1
+    """Std of the Gaussian added to sampled actions while collecting (then clipped to [-1, 1])."""
+    target_action_noise: float = 0.1
+    """Std of the Gaussian added to the bootstrap action a' (the QSM code adds the exploration noise there too)."""
+    target_sampling_steps: int = 100
+    """Denoising steps of the chain that draws a' for the critic target (respaced VP chain, the only place a
+    shorter chain is allowed; acting and evaluation always use the full T)."""
+
+    def __post_init__(self) -> None:
+        for name in ("alpha_start", "alpha_end", "actor_lr", "critic_lr", "gamma"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0):
+                raise ValueError(f"{name} must be a number > 0; got {v!r}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"gamma must be in (0, 1]; got {self.gamma}")
+        if not 0 < self.tau <= 1:
+            raise ValueError(f"tau must be in (0, 1]; got {self.tau}")
+        for name in ("exploration_std", "target_action_noise"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0; got {getattr(self, name)}")
+        if not (isinstance(self.alpha_anneal_episodes, int) and self.alpha_anneal_episodes >= 1):
+            raise ValueError(f"alpha_anneal_episodes must be an integer >= 1; got {self.alpha_anneal_episodes!r}")
+        if not (isinstance(self.batch_size, int) and self.batch_size >= 1):
+            raise ValueError(f"batch_size must be an integer >= 1; got {self.batch_size!r}")
+        steps = self.target_sampling_steps
+        if not (isinstance(steps, int) and 1 <= steps <= self.denoiser.num_steps):
+            raise ValueError(f"target_sampling_steps must be an integer in 1..denoiser.num_steps "
+                             f"({self.denoiser.num_steps}); got {steps!r}")
+
+    def alpha_at(self, episodes: int) -> float:
+        """Eq. (8): the linearly annealed alpha after `episodes` finished training episodes."""
+        frac = min(1.0, max(0, episodes) / self.alpha_anneal_episodes)
+        return float(self.alpha_start + (self.alpha_end - self.alpha_start) * frac)
+
+
+class QSM:
+    """QSM learner: networks, optimisers and the update of Eqs. (1)-(7)."""
+
+    def __init__(self, cfg: QSMConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+        self.cfg = cfg
+        self.spec = obs_spec
+        self.device = torch.device(device)
+        torch.manual_seed(seed)  # network initialisation
+        dims = (obs_spec.robot_dim, obs_spec.human_dim, obs_spec.action_dim)
+        self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)
+        self.critic = TwinCritic(cfg.critic, cfg.gnn, *dims).to(self.device)
+        self.critic_targ = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.target_schedule = self.actor.schedule.respace(cfg.target_sampling_steps)
+        self.discount = cfg.gamma ** (obs_spec.dt * obs_spec.v_pref)
+        self.generator = torch.Generator().manual_seed(seed + 1)
+        self.alpha = cfg.alpha_at(0)
+        self.num_updates = 0
+
+    # ----------------------------------------------------------------------------------------------------------
+    @torch.inference_mode()
+    def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence[GuidanceTerm] | None = None,
+            generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
+        """Sample actions with the full T-step chain.
+
+        Args:
+            obs: batched network inputs.
+            deterministic: leave out the exploration noise (the chain's own DDPM noise stays, as in QSM's
+                evaluation; pass `generator` or `noise` for repeatable draws).
+            guidance: optional inference-time cost terms.
+            generator: RNG for the chain and the exploration noise (defaults to the learner's).
+            noise: optional (T + 1, B, A) injected chain noise.
+
+        Returns:
+            (B, A) float32 actions in [-1, 1].
+        """
+        gen = self.generator if generator is None else generator
+        a = self.actor.sample(obs.robot, obs.humans, obs.mask, generator=gen, noise=noise, guidance=guidance)
+        if not deterministic and self.cfg.exploration_std > 0:
+            a = (a + self.cfg.exploration_std * torch.randn(a.shape, generator=gen)).clamp_(-1.0, 1.0)
+        return a.numpy().astype(np.float32, copy=False)
+
+    # ----------------------------------------------------------------------------------------------------------
+    def update(self, batch: Batch) -> dict[str, float]:
+        """One gradient step of critics and score network on `batch`, in paper order; returns metrics."""
+        cfg = self.cfg
+        s, a, r, s2, m = batch.obs, batch.action, batch.reward, batch.next_obs, batch.not_done
+
+        # Eqs. (1)-(2): bootstrap target with the current actor and the target critics.
+        with torch.no_grad():
+            a2 = self.actor.sample(s2.robot, s2.humans, s2.mask, schedule=self.target_schedule,
+                                   generator=self.generator)
+            if cfg.target_action_noise > 0:
+                a2 = (a2 + cfg.target_action_noise * torch.randn(a2.shape, generator=self.generator)).clamp(-1, 1)
+            q1_targ, q2_targ = self.critic_targ(s2.robot, s2.humans, s2.mask, a2)
+            target_q = r + self.discount * m * torch.minimum(q1_targ, q2_targ)  # (B,)
+
+        # Eq. (3): critic regression.
+        q1, q2 = self.critic(s.robot, s.humans, s.mask, a)
+        critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        # Eqs. (4)-(6): score matching onto -alpha grad_a Q with the updated critics.
+        metrics = self.score_update(s, a)
+
+        # Eq. (7): Polyak averaging of the target critics.
+        polyak(self.critic_targ, self.critic, cfg.tau)
+        self.num_updates += 1
+        metrics.update(critic_loss=float(critic_loss), q1=float(q1.mean()), target_q=float(target_q.mean()),
+                       alpha=float(self.alpha))
+        return metrics
+
+    def score_update(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
+        """Eqs. (4)-(6) on states `s` and replay actions `a` (B, A), using `self.critic` as it stands."""
+        sched = self.actor.schedule
+        b = a.shape[0]
+        k = torch.randint(0, sched.num_steps, (b,), generator=self.generator)  # (B,)
+        eps = torch.randn(a.shape, generator=self.generator)  # (B, A)
+        a_k = q_sample(a, k, eps, sched).requires_grad_(True)  # Eq. (4)
+        # Eq. (5): mean of the two critics' action gradients at the noised action; encoders run without grad.
+        with torch.no_grad():
+            c1 = self.critic.q1.encode(s.robot, s.humans, s.mask)
+            c2 = self.critic.q2.encode(s.robot, s.humans, s.mask)
+        q_sum = self.critic.q1.q_from_embedding(c1, a_k) + self.critic.q2.q_from_embedding(c2, a_k)
+        (grad_q,) = torch.autograd.grad(q_sum.sum(), a_k)
+        grad_q = 0.5 * grad_q  # (B, A)
+        # Eq. (6).
+        cond = self.actor.encoder(s.robot, s.humans, s.mask)  # (B, E)
+        eps_pred = self.actor.eps_net(a_k.detach(), k, cond)  # (B, A)
+        score_loss = (eps_pred + self.alpha * grad_q).pow(2).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        score_loss.backward()
+        self.actor_opt.step()
+        return {"score_loss": float(score_loss), "grad_q_norm": float(grad_q.norm(dim=-1).mean())}
+
+    # ----------------------------------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Nested dict of tensors and plain values (no pickled objects); see colson.checkpoint."""
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_targ": self.critic_targ.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "generator": self.generator.get_state(),
+            "alpha": float(self.alpha),
+            "num_updates": int(self.num_updates),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_targ.load_state_dict(state["critic_targ"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.generator.set_state(state["generator"])
+        self.alpha = float(state["alpha"])
+        self.num_updates = int(state["num_updates"])

@@ -1,0 +1,239 @@
+"""The library API behind the command line: evaluate, train, report, render.
+
+Each function takes plain values or a config dataclass and returns results; `cli.py` only parses arguments.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import io
+import math
+import shlex
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from colson.eval.metrics import CORE_KEYS, aggregate
+from colson.eval.records import EpisodeRecord
+from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
+from colson.io import atomic_write_json, atomic_write_text
+from colson.sim.state import SPLIT_SIZE, SPLITS, SimParams
+
+BUILTIN_POLICIES = {"orca": OrcaRobot, "constant_velocity": ConstantVelocityRobot}
+DEFAULT_POLICY = "qsm-a"
+
+
+@dataclass
+class EvalSpec:
+    """One evaluation: a policy on a range of cases of one scenario."""
+
+    policy: str = DEFAULT_POLICY
+    """orca, constant_velocity, a shipped policy name (qsm-a, qsm) or a checkpoint path."""
+    sim: SimParams = field(default_factory=SimParams)
+    """Scenario, pedestrian model, visibility, number of pedestrians."""
+    episodes: int = 500
+    """Number of cases."""
+    first_case: int = 0
+    """First case index of the split."""
+    split: str = "test"
+    """test (the paper's 500 cases), val or train."""
+    seed: int = 0
+    """Seeds the policy's sampling noise, per case."""
+    guidance: tuple[str, ...] = ()
+    """Guidance terms NAME[:WEIGHT], e.g. wall:1.0 companion:0.5 (diffusion policies only)."""
+    workers: int = 1
+    """Worker processes; results equal one worker's."""
+    batch_size: int = 256
+    """Cases stepped together per worker."""
+    method: str | None = None
+    """Display name in reports (defaults to the policy name)."""
+    train_seed: int | None = None
+    """Training seed of the evaluated policy, for multi-seed tables."""
+
+    def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {self.split!r}")
+        if not (isinstance(self.episodes, int) and self.episodes >= 1):
+            raise ValueError(f"episodes must be an integer >= 1; got {self.episodes!r}")
+        if not (0 <= self.first_case and self.first_case + self.episodes <= SPLIT_SIZE[self.split]):
+            raise ValueError(f"first_case + episodes must stay within the {SPLIT_SIZE[self.split]} cases of split "
+                             f"{self.split!r}; got first_case={self.first_case}, episodes={self.episodes}")
+        if not (isinstance(self.workers, int) and self.workers >= 1):
+            raise ValueError(f"workers must be an integer >= 1; got {self.workers!r}")
+        if not (isinstance(self.batch_size, int) and self.batch_size >= 1):
+            raise ValueError(f"batch_size must be an integer >= 1; got {self.batch_size!r}")
+        parse_guidance(self.guidance)
+
+
+def parse_guidance(terms) -> list[tuple[str, float]]:
+    """'wall:2' -> ('wall', 2.0); a bare name takes weight 1."""
+    from colson.guidance import GUIDANCE_NAMES
+
+    out = []
+    for term in terms:
+        name, _, weight = str(term).partition(":")
+        if name not in GUIDANCE_NAMES:
+            raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)} (optionally NAME:WEIGHT); "
+                             f"got {term!r}")
+        try:
+            w = float(weight) if weight else 1.0
+        except ValueError:
+            raise ValueError(f"guidance weight must be a number, as in {name}:1.5; got {term!r}") from None
+        if not (math.isfinite(w) and w >= 0):
+            raise ValueError(f"guidance weight must be a finite number >= 0; got {term!r}")
+        out.append((name, w))
+    return out
+
+
+def make_policy(name: str, guidance: tuple[str, ...] = ()):
+    """Build a robot policy for rollouts from a name or a checkpoint path."""
+    if name in BUILTIN_POLICIES:
+        if guidance:
+            raise ValueError(f"guidance applies to diffusion policies only, not to {name!r}")
+        return BUILTIN_POLICIES[name]()
+    from colson.guidance.rollout import GuidedDiffusionRobot
+    from colson.policy import load_policy
+
+    return GuidedDiffusionRobot(load_policy(name), parse_guidance(guidance), name=name)
+
+
+def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[EpisodeRecord]]:
+    """Run an evaluation; returns (result object as written to JSON, episode records)."""
+    factory = functools.partial(make_policy, spec.policy, tuple(spec.guidance))
+    factory()  # fail early, in this process, on a bad policy name or checkpoint
+    cases = range(spec.first_case, spec.first_case + spec.episodes)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=spec.episodes, desc="episodes", unit="ep", file=sys.stderr, leave=False)
+    records, seconds = run_evaluation(factory, spec.sim, cases, spec.split, spec.batch_size, spec.seed,
+                                      spec.workers, bar.update if bar else None)
+    if bar:
+        bar.close()
+    metrics = aggregate(records, spec.sim.time_limit, seconds)
+    metrics.update(_extra_metrics(records))
+    metrics["config"] = {
+        "policy": spec.policy, "method": spec.method or spec.policy, "seed": spec.train_seed,
+        "human_model": spec.sim.human_model, "visible": spec.sim.robot_visible, "humans": spec.sim.num_humans,
+        "scenario": spec.sim.scenario, "guidance": " ".join(spec.guidance) or None, "episodes": spec.episodes,
+        "first_case": spec.first_case, "split": spec.split, "eval_seed": spec.seed,
+        "command": " ".join(shlex.quote(a) for a in ["colson", *sys.argv[1:]]) if sys.argv else None,
+        "sim": asdict(spec.sim),
+    }
+    return metrics, records
+
+
+def _extra_metrics(records: list[EpisodeRecord]) -> dict:
+    try:
+        from colson.eval.social_metrics import aggregate_social
+    except ImportError:
+        return {}
+    return aggregate_social(records)
+
+
+def write_results(result: dict, records: list[EpisodeRecord], json_path=None, csv_path=None) -> None:
+    """Write the aggregated object as JSON and one CSV row per episode, atomically."""
+    if json_path:
+        atomic_write_json(json_path, _json_safe(result))
+    if csv_path:
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["case", "outcome", "collision_kind", "time", "steps", "return"])
+        from colson.eval.metrics import average_return
+
+        for r in records:
+            w.writerow([r.case, r.outcome, r.collision_kind, f"{r.time:.2f}", r.steps,
+                        f"{average_return(r.rewards, r.discount):.6f}"])
+        atomic_write_text(csv_path, buf.getvalue())
+
+
+def _json_safe(obj):
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def format_table(result: dict) -> str:
+    """A plain two-column table of every metric, percentages for rates."""
+    lines = []
+    for k, v in result.items():
+        if k == "config":
+            continue
+        if v is None:
+            text = "n/a"
+        elif k.endswith("_rate"):
+            text = f"{100 * v:.2f} %"
+        elif isinstance(v, float):
+            text = f"{v:.4f}"
+        else:
+            text = str(v)
+        lines.append(f"{k:<28}{text:>14}")
+    return "\n".join(lines)
+
+
+def render_record(record: EpisodeRecord, path, title: str | None = None) -> Path:
+    """Trajectory picture (PNG/SVG) or animation (GIF/MP4) of one recorded episode, by the path's suffix."""
+    from colson.eval import render as r
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() in (".gif", ".mp4"):
+        r.animate(record, path)
+    else:
+        r.render_trajectory(record, path, title=title)
+    return path
+
+
+def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], compare: bool, seed: int,
+           out: Path) -> list[Path]:
+    """Play one test case and draw it; with `compare`, the unguided and guided runs side by side."""
+    from colson.eval import render as r
+    from colson.eval.rollouts import run_episodes
+
+    def play(terms):
+        return run_episodes(make_policy(policy, terms), sim, [case], seed=seed)[0]
+
+    if compare:
+        if not guidance:
+            raise ValueError("--compare needs at least one --guidance term")
+        recs = [play(()), play(tuple(guidance))]
+        titles = ["w/o guidance", "w/ guidance (" + " ".join(guidance) + ")"]
+        out.parent.mkdir(parents=True, exist_ok=True)
+        r.render_side_by_side(recs, titles, out)
+        return [out]
+    return [render_record(play(tuple(guidance)), out, title=f"{policy}, {sim.scenario}, case {case}")]
+
+
+def report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
+    """Tables and figures from a folder of evaluation results (see colson.eval.report)."""
+    from colson.eval.report import write_report
+
+    return write_report(results_dir, out_dir)
+
+
+def train(algo: str, config_path=None, seed: int = 0, episodes: int | None = None, out=None, resume_dir=None,
+          progress: bool = True) -> Path:
+    """Train QSM or QSM-A from a YAML config (or the shipped one), or resume a run folder."""
+    from colson import config as cfgmod
+    from colson import training
+
+    if resume_dir is not None:
+        run = Path(resume_dir)
+        return training.train(training.load_run_config(run), run, resume=True, progress=progress)
+    cfg = cfgmod.load_train_config(algo, config_path)
+    cfg = cfgmod.with_overrides(cfg, seed=seed, episodes=episodes)
+    run = Path(out) if out else Path("runs") / f"{algo}-seed{seed}"
+    return training.train(cfg, run, resume=False, progress=progress)
+
+
+__all__ = ["EvalSpec", "evaluate", "write_results", "format_table", "make_policy", "parse_guidance", "CORE_KEYS"]

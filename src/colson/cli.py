@@ -1,0 +1,164 @@
+"""`colson` command line: argument parsing only, everything else is in colson.api."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from colson.sim.state import HUMAN_MODELS, KINEMATICS, SCENARIOS, SPLITS
+
+
+def _fail(exc: Exception):
+    raise click.ClickException(str(exc)) from exc
+
+
+def _sim_options(f):
+    f = click.option("--scenario", type=click.Choice(SCENARIOS), default="circle_crossing", show_default=True)(f)
+    f = click.option("--human-model", type=click.Choice(HUMAN_MODELS), default="orca", show_default=True,
+                     help="Pedestrian policy: ORCA or social force.")(f)
+    f = click.option("--visible/--invisible", default=True, show_default=True,
+                     help="Whether pedestrians see the robot.")(f)
+    f = click.option("--humans", type=int, default=None, help="Number of pedestrians [scenario default].")(f)
+    f = click.option("--kinematics", type=click.Choice(KINEMATICS), default="holonomic", show_default=True)(f)
+    return f
+
+
+def _sim_params(scenario, human_model, visible, humans, kinematics):
+    from colson.sim.state import SimParams
+
+    default_humans = {"corridor": 3}.get(scenario, 5)
+    return SimParams(scenario=scenario, human_model=human_model, robot_visible=visible,
+                     num_humans=default_humans if humans is None else humans, kinematics=kinematics)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="colson")
+def main():
+    """colson: controllable learning-based social navigation."""
+
+
+@main.command("eval")
+@click.option("--policy", default=None, help="orca, constant_velocity, qsm-a, qsm or a checkpoint path [qsm-a].")
+@_sim_options
+@click.option("--episodes", type=int, default=500, show_default=True)
+@click.option("--first-case", type=int, default=0, show_default=True)
+@click.option("--split", type=click.Choice(SPLITS), default="test", show_default=True)
+@click.option("--guidance", multiple=True, help="NAME[:WEIGHT], repeatable: wall, companion.")
+@click.option("--workers", type=int, default=1, show_default=True)
+@click.option("--batch-size", type=int, default=256, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the policy's sampling noise.")
+@click.option("--method", default=None, help="Display name in reports.")
+@click.option("--train-seed", type=int, default=None, help="Training seed of the policy (multi-seed tables).")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Write metrics here.")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="Write one row per episode.")
+@click.option("--render", "render_path", type=click.Path(dir_okay=False), default=None,
+              help="Draw the first episode's trajectories to this PNG/SVG.")
+@click.option("--progress/--no-progress", default=True)
+def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, episodes, first_case, split, guidance,
+             workers, batch_size, seed, method, train_seed, json_path, csv_path, render_path, progress):
+    """Evaluate a robot policy and print every metric."""
+    from colson import api
+
+    try:
+        spec = api.EvalSpec(policy=policy or api.DEFAULT_POLICY,
+                            sim=_sim_params(scenario, human_model, visible, humans, kinematics),
+                            episodes=episodes, first_case=first_case, split=split, seed=seed,
+                            guidance=tuple(guidance), workers=workers, batch_size=batch_size, method=method,
+                            train_seed=train_seed)
+        result, records = api.evaluate(spec, progress=progress)
+        api.write_results(result, records, json_path, csv_path)
+        if render_path:
+            api.render_record(records[0], render_path, title=f"{spec.policy}, case {records[0].case}")
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        _fail(exc)
+    vis = "visible" if visible else "invisible"
+    click.echo(f"{spec.policy} | {scenario} | {spec.sim.num_humans} {human_model} pedestrians | robot {vis} | "
+               f"{split} cases {first_case}..{first_case + episodes - 1}")
+    click.echo(api.format_table(result))
+    for path in (json_path, csv_path, render_path):
+        if path:
+            click.echo(f"wrote {path}")
+
+
+@main.command("run")
+@click.option("--out", type=click.Path(file_okay=False), default="colson-output", show_default=True)
+@click.option("--episodes", type=int, default=500, show_default=True)
+def run_cmd(out, episodes):
+    """The main job: the shipped default policy on the default scenario; metrics table plus a picture."""
+    from colson import api
+
+    try:
+        result, records = api.evaluate(api.EvalSpec(episodes=episodes), progress=True)
+        out = Path(out)
+        api.write_results(result, records, out / "metrics.json", out / "episodes.csv")
+        picture = api.render_record(records[0], out / "trajectory.png",
+                                    title=f"{api.DEFAULT_POLICY}, test case {records[0].case}")
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(exc)
+    click.echo(f"{api.DEFAULT_POLICY} | circle_crossing | 5 orca pedestrians | robot visible | "
+               f"test cases 0..{episodes - 1}")
+    click.echo(api.format_table(result))
+    click.echo(f"wrote {out / 'metrics.json'}, {out / 'episodes.csv'}, {picture}")
+
+
+@main.command("report")
+@click.argument("results_dir", type=click.Path())
+@click.option("--out", type=click.Path(file_okay=False), default=None, help="Output folder [RESULTS_DIR].")
+def report_cmd(results_dir, out):
+    """Tables I-IV (Markdown and LaTeX) and figures from a folder of `colson eval --json` files."""
+    from colson import api
+
+    try:
+        paths = api.report(Path(results_dir), Path(out) if out else None)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(exc)
+    for p in paths:
+        click.echo(f"wrote {p}")
+
+
+@main.command("render")
+@click.option("--policy", default=None, help="As for eval [qsm-a].")
+@_sim_options
+@click.option("--case", type=int, default=0, show_default=True, help="Test case to draw.")
+@click.option("--guidance", multiple=True, help="NAME[:WEIGHT]; with --compare, drawn beside the unguided run.")
+@click.option("--compare/--no-compare", default=False, help="Guided and unguided side by side.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="PNG/SVG picture, or GIF/MP4 animation.")
+def render_cmd(policy, scenario, human_model, visible, humans, kinematics, case, guidance, compare, seed, out):
+    """Draw an episode's trajectories, or animate it (by the --out suffix)."""
+    from colson import api
+
+    try:
+        sim = _sim_params(scenario, human_model, visible, humans, kinematics)
+        paths = api.render(policy or api.DEFAULT_POLICY, sim, case, tuple(guidance), compare, seed, Path(out))
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        _fail(exc)
+    for p in paths:
+        click.echo(f"wrote {p}")
+
+
+@main.command("train")
+@click.option("--algo", type=click.Choice(["qsm", "qsm-a"]), default="qsm-a", show_default=True)
+@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="YAML TrainConfig [configs/ALGO.yaml defaults].")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--episodes", type=int, default=None, help="Training episodes [config].")
+@click.option("--out", type=click.Path(file_okay=False), default=None, help="Run folder.")
+@click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
+              help="Continue the run in this folder from its last checkpoint.")
+@click.option("--progress/--no-progress", default=True)
+def train_cmd(algo, config_path, seed, episodes, out, resume_dir, progress):
+    """Train a diffusion policy with Q-score matching (qsm) or annealed QSM (qsm-a)."""
+    from colson import api
+
+    try:
+        path = api.train(algo, config_path, seed, episodes, out, resume_dir, progress)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(exc)
+    click.echo(f"run folder: {path}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

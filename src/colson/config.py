@@ -1,0 +1,263 @@
+"""Configuration: YAML round trips for any dataclass, and the training configuration.
+
+`to_yaml(cfg)` writes every field (nested dataclasses as mappings, tuples as lists); `from_yaml(text_or_path,
+cls)` reads it back, filling absent fields with their defaults and rejecting unknown keys with the allowed ones
+named. Values only: no object tags, no evaluation. `from_yaml(to_yaml(cfg), type(cfg)) == cfg` for every config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from colson.algos.qsm import QSMConfig
+from colson.sim.state import SimParams
+
+ALGOS = ("qsm", "qsm-a")
+
+
+class ConfigError(ValueError):
+    """A config file or mapping that does not fit its dataclass."""
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Generic dataclass <-> plain data
+
+
+def to_dict(obj) -> dict:
+    """Dataclass -> nested dict of plain YAML/JSON values (tuples become lists)."""
+
+    def conv(v):
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, (list, tuple)):
+            return [conv(x) for x in v]
+        if isinstance(v, dict):
+            return {str(k): conv(x) for k, x in v.items()}
+        return v
+
+    if not (dataclasses.is_dataclass(obj) and not isinstance(obj, type)):
+        raise TypeError(f"to_dict needs a dataclass instance; got {type(obj).__name__}")
+    return conv(obj)
+
+
+def _convert(value, tp, where: str):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if tp is typing.Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _convert(value, arg, where)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[0] if errors else f"{where}: cannot be null")
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping for {tp.__name__}, got {type(value).__name__}")
+        return from_dict(value, tp, where)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if args and len(args) != len(value):
+            raise ConfigError(f"{where}: expected {len(args)} items, got {len(value)}")
+        return tuple(_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args or [typing.Any] * len(value))))
+    if origin is list:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {type(value).__name__}")
+        return [_convert(v, args[0] if args else typing.Any, f"{where}[{i}]") for i, v in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {type(value).__name__}")
+        return dict(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, str):  # YAML 1.1 reads "1e-3" as a string
+                try:
+                    return float(value)
+                except ValueError:
+                    pass
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def from_dict(data: dict, cls, where: str = ""):
+    """Nested dict -> dataclass `cls`; absent keys take their defaults, unknown keys raise ConfigError."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or cls.__name__}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls) if f.init]
+    unknown = [k for k in data if k not in names]
+    if unknown:
+        prefix = f"{where}." if where else ""
+        raise ConfigError(f"unknown key {prefix}{unknown[0]!s} in {cls.__name__}; allowed keys: {', '.join(names)}")
+    kwargs = {}
+    for name in names:
+        if name in data:
+            kwargs[name] = _convert(data[name], hints[name], f"{where}.{name}" if where else name)
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"{where or cls.__name__}: {e}") from e
+
+
+def to_yaml(obj) -> str:
+    """Dataclass -> YAML text with every field, in declaration order."""
+    return yaml.safe_dump(to_dict(obj), sort_keys=False, default_flow_style=None)
+
+
+def from_yaml(source: str | Path, cls):
+    """YAML text or a path to a .yaml/.yml file -> dataclass `cls` (validated by its __post_init__)."""
+    if isinstance(source, Path) or (isinstance(source, str) and "\n" not in source
+                                    and source.endswith((".yaml", ".yml"))):
+        path = Path(source)
+        if not path.is_file():
+            raise FileNotFoundError(f"config file not found: {path}")
+        text = path.read_text()
+    else:
+        text = source
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"invalid YAML: {e}") from e
+    return from_dict(data or {}, cls)
+
+
+def replace(obj, **changes):
+    """dataclasses.replace that also accepts dotted names: replace(cfg, **{"qsm.batch_size": 64})."""
+    nested: dict[str, dict] = {}
+    flat = {}
+    for key, value in changes.items():
+        head, _, rest = key.partition(".")
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            flat[key] = value
+    for head, sub in nested.items():
+        flat[head] = replace(getattr(obj, head), **sub)
+    return dataclasses.replace(obj, **flat)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Training configuration
+
+
+def _check_int(obj, name: str, low: int) -> None:
+    v = getattr(obj, name)
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise ValueError(f"{name} must be an integer >= {low}; got {v!r}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: environment, algorithm, loop. Defaults are the shipped QSM-A CPU configuration."""
+
+    algo: str = "qsm-a"
+    """qsm (fixed alpha) or qsm-a (alpha annealed linearly); a label, the alpha fields decide."""
+    seed: int = 0
+    """Seeds networks, sampling, minibatches and the training case range."""
+    sim: SimParams = field(default_factory=SimParams)
+    """Training episode distribution (paper: visible circle crossing, 5 ORCA pedestrians)."""
+    qsm: QSMConfig = field(default_factory=QSMConfig)
+    """Algorithm and network shapes."""
+    num_episodes: int = 100_000
+    """Online training episodes (paper: 100,000), counted after the pre-fill."""
+    prefill_episodes: int = 2000
+    """ORCA-robot episodes stored in the replay buffer before training (paper: 2000)."""
+    num_envs: int = 32
+    """Environments stepped together while collecting (one batched denoising chain for all)."""
+    updates_per_episode: float = 1.0
+    """Gradient updates per finished episode (paper: 1); fractions accumulate."""
+    replay_capacity: int = 1_000_000
+    """Transitions kept in the replay buffer (oldest dropped first)."""
+    torch_threads: int = 1
+    """torch.set_num_threads for the run (1 was fastest on the 2-core machine, see the benchmark)."""
+    checkpoint_every_episodes: int = 2000
+    """Write last.safetensors (and the replay buffer) after this many episodes."""
+    val_every_episodes: int = 5000
+    """Validate on the val split after this many episodes (and at the end); 0 disables."""
+    val_episodes: int = 100
+    """Val cases per validation (the first ones of the val split; disjoint from test)."""
+    log_every_episodes: int = 200
+    """CSV / TensorBoard row interval."""
+    success_window: int = 200
+    """Episodes in the running success rate shown on the progress bar."""
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {self.algo!r}")
+        _check_int(self, "seed", 0)
+        for name in ("num_episodes", "prefill_episodes", "val_every_episodes"):
+            _check_int(self, name, 0)
+        for name in ("num_envs", "replay_capacity", "torch_threads", "checkpoint_every_episodes", "val_episodes",
+                     "log_every_episodes", "success_window"):
+            _check_int(self, name, 1)
+        upe = self.updates_per_episode
+        if isinstance(upe, bool) or not isinstance(upe, (int, float)) or not math.isfinite(upe) or upe < 0:
+            raise ValueError(f"updates_per_episode must be a finite number >= 0; got {upe!r}")
+        if self.val_episodes > 100:
+            raise ValueError(f"val_episodes must be <= 100 (the val split's size); got {self.val_episodes}")
+
+
+def preset(algo: str) -> TrainConfig:
+    """The shipped configuration of `algo` (qsm or qsm-a); configs/<algo>.yaml is its dump."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
+    cfg = TrainConfig(algo=algo)
+    if algo == "qsm":
+        cfg = replace(cfg, **{"qsm.alpha_start": cfg.qsm.alpha_end})
+    return cfg
+
+
+def load_train_config(algo: str, config_path: str | Path | None = None) -> TrainConfig:
+    """A YAML file if given, else the shipped preset of `algo`; `algo` must match the file's."""
+    if config_path is None:
+        return preset(algo)
+    cfg = from_yaml(Path(config_path), TrainConfig)
+    if algo is not None and cfg.algo != algo:
+        raise ConfigError(f"config {config_path} is for algo {cfg.algo!r}, not {algo!r}")
+    return cfg
+
+
+def with_overrides(cfg: TrainConfig, seed: int | None = None, episodes: int | None = None) -> TrainConfig:
+    """Command-line overrides; `episodes` also rescales QSM-A's annealing horizon to the run length."""
+    changes: dict = {}
+    if seed is not None:
+        changes["seed"] = seed
+    if episodes is not None:
+        changes["num_episodes"] = episodes
+        changes["qsm.alpha_anneal_episodes"] = max(1, episodes)
+    return replace(cfg, **changes) if changes else cfg
