@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numba
 import numpy as np
@@ -13,8 +11,7 @@ import pytest
 from colson.sim.social_force import sf_constants, sf_velocities, social_force_velocities
 from colson.sim.state import SocialForceParams
 
-sys.path.insert(0, str(Path(__file__).parent))
-from sf_reference import reference_velocities  # noqa: E402
+from tests.sim.sf_reference import reference_velocities
 
 PARAMS = SocialForceParams()
 DT = 0.25

@@ -131,7 +131,6 @@ class QSM:
         self.num_updates = 0
 
     # ----------------------------------------------------------------------------------------------------------
-    @torch.inference_mode()
     def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence[GuidanceTerm] | None = None,
             generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
         """Sample actions with the full T-step chain.
@@ -148,10 +147,12 @@ class QSM:
             (B, A) float32 actions in [-1, 1].
         """
         gen = self.generator if generator is None else generator
-        a = self.actor.sample(obs.robot, obs.humans, obs.mask, generator=gen, noise=noise, guidance=guidance)
-        if not deterministic and self.cfg.exploration_std > 0:
-            a = (a + self.cfg.exploration_std * torch.randn(a.shape, generator=gen)).clamp_(-1.0, 1.0)
-        return a.numpy().astype(np.float32, copy=False)
+        # Guided sampling differentiates through the chain, which inference tensors cannot do.
+        with torch.no_grad() if guidance else torch.inference_mode():
+            a = self.actor.sample(obs.robot, obs.humans, obs.mask, generator=gen, noise=noise, guidance=guidance)
+            if not deterministic and self.cfg.exploration_std > 0:
+                a = (a + self.cfg.exploration_std * torch.randn(a.shape, generator=gen)).clamp_(-1.0, 1.0)
+        return a.detach().numpy().astype(np.float32, copy=False)
 
     # ----------------------------------------------------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:

@@ -32,6 +32,7 @@ WALL_COLOR = "black"
 # tab10 without orange and olive, which read as the robot's gold, and without red, the target's colour.
 _PALETTE = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:gray", "tab:cyan")
 _STILL_SUFFIXES = (".png", ".svg", ".pdf")
+_ANIMATION_DPI = 80
 
 
 def _figure(figsize: tuple[float, float], layout: str | None = None) -> Figure:
@@ -48,11 +49,18 @@ def _human_colors(record: EpisodeRecord) -> list[str]:
 
 
 def _mark_indices(record: EpisodeRecord, time_marks: float) -> list[int]:
-    """State indices at t = 0, time_marks, 2 time_marks, ..., plus the final state unless it nearly repeats one."""
+    """State indices at t = 0, time_marks, 2 time_marks, ... and always the final state.
+
+    The final state shows where and when the episode ended; it replaces the last regular mark when the two
+    are less than half an interval apart, so that their circles do not pile up.
+    """
     stride = max(1, int(round(time_marks / record.dt)))
     marks = list(range(0, record.steps + 1, stride))
-    if record.steps - marks[-1] >= stride / 2:
-        marks.append(record.steps)
+    if marks[-1] != record.steps:
+        if record.steps - marks[-1] < stride / 2 and len(marks) > 1:
+            marks[-1] = record.steps
+        else:
+            marks.append(record.steps)
     return marks
 
 
@@ -241,6 +249,7 @@ def animate(record: EpisodeRecord, path: Path, fps: int = 8, progress: bool = Tr
     x0, x1, y0, y1 = _extent(record)
     ratio = float(np.clip((x1 - x0) / (y1 - y0), 0.4, 2.5))
     fig = _figure((4.6 * ratio + 1.0, 5.8), layout="constrained")
+    fig.set_dpi(_ANIMATION_DPI)
     ax = fig.subplots()
     _draw_walls(ax, record)
     ax.set_xlim(x0, x1)
@@ -248,11 +257,22 @@ def animate(record: EpisodeRecord, path: Path, fps: int = 8, progress: bool = Tr
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+    ax.set_title(_default_title(record))
     ax.grid(alpha=0.2)
     ax.plot(*record.robot_pos[0], ls="none", marker="s", ms=6, mfc="white", mec=ROBOT_EDGE, zorder=4)
     ax.plot(*record.goal, ls="none", marker="*", ms=15, mfc=ROBOT_COLOR, mec=ROBOT_EDGE, zorder=7)
     fig.legend(handles=_legend_handles(record), loc="outside lower center", ncol=3, fontsize="small",
                frameon=False)
+
+    # Text (ticks, legend, title) is most of a frame's drawing cost and never changes: draw the static layer
+    # once, at the output resolution, keep it as a background image and hide the artists that made it. The
+    # layout is frozen so that the background stays aligned with the axes the moving agents are drawn in.
+    fig.canvas.draw()
+    background = np.asarray(fig.canvas.buffer_rgba()).copy()  # (H, W, 4)
+    fig.set_layout_engine("none")
+    for artist in [*ax.get_children(), *fig.legends]:
+        artist.set_visible(False)
+    fig.figimage(background, zorder=-1, origin="upper")
 
     colors = _human_colors(record)
     human_trails = [ax.plot([], [], color=c, lw=1, alpha=0.6, zorder=2)[0] for c in colors]
@@ -262,9 +282,8 @@ def animate(record: EpisodeRecord, path: Path, fps: int = 8, progress: bool = Tr
     robot = ax.add_patch(Circle(record.robot_pos[0], record.robot_radius, facecolor=ROBOT_COLOR,
                                 edgecolor=ROBOT_EDGE, zorder=5))
     clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, ha="left", va="top", fontsize=10)
-    ax.set_title(_default_title(record))
 
-    def draw(t: int):
+    def draw(t: int) -> None:
         for i, (trail, circle) in enumerate(zip(human_trails, humans)):
             trail.set_data(record.human_pos[: t + 1, i, 0], record.human_pos[: t + 1, i, 1])
             circle.center = record.human_pos[t, i]
@@ -272,10 +291,11 @@ def animate(record: EpisodeRecord, path: Path, fps: int = 8, progress: bool = Tr
         robot.center = record.robot_pos[t]
         end = f"  ({Outcome(record.outcome).name.lower()})" if t == record.steps else ""
         clock.set_text(f"t = {t * record.dt:.2f} s{end}")
-        return [*human_trails, *humans, robot_trail, robot, clock]
 
     frames = list(range(record.steps + 1)) + [record.steps] * fps
-    anim = animation.FuncAnimation(fig, draw, frames=frames, interval=1000 / fps, blit=False, repeat=False)
-    with tqdm(total=len(frames), desc=f"rendering {path.name}", unit="frame", disable=not progress) as bar:
-        anim.save(str(path), writer=writer, dpi=80, progress_callback=lambda i, n: bar.update(1))
+    # Driving the writer directly costs one canvas draw per frame; FuncAnimation.save draws each frame twice.
+    with writer.saving(fig, str(path), dpi=_ANIMATION_DPI):
+        for t in tqdm(frames, desc=f"rendering {path.name}", unit="frame", disable=not progress):
+            draw(t)
+            writer.grab_frame()
     return path

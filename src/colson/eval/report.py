@@ -67,8 +67,8 @@ class RunConfig:
     guidance: str | None
     episodes: int
     first_case: int
-    command: str
-    """The exact command line, quoted under each table."""
+    command: str | None
+    """The exact command line, quoted under each table (null when it was not recorded)."""
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ _CONFIG_CHECKS: dict[str, tuple[str, Callable]] = {
     "guidance": ("a string or null", lambda v: v is None or isinstance(v, str)),
     "episodes": ("an integer >= 1", lambda v: _is_int(v) and v >= 1),
     "first_case": ("an integer >= 0", lambda v: _is_int(v) and v >= 0),
-    "command": ("a string", lambda v: isinstance(v, str)),
+    "command": ("a string or null", lambda v: v is None or isinstance(v, str)),
 }
 
 
@@ -418,11 +418,13 @@ def _provenance(table: Table) -> list[str]:
             if cell is None:
                 continue
             where = f"{row.label}, {group.lower()}" if group else row.label
-            seeds = ", ".join("none" if r.config.seed is None else str(r.config.seed) for r in cell.results)
+            seeds = [r.config.seed for r in cell.results]
+            seed_text = "no seed" if seeds == [None] else "seeds " + ", ".join(
+                "none" if s is None else str(s) for s in seeds)
             cases = sorted({(r.config.first_case, r.config.episodes) for r in cell.results})
             span = "; ".join(f"cases {a}..{a + n - 1}" for a, n in cases)
-            lines.append(f"{where}: seeds {seeds} ({span})")
-            lines.extend(f"    {r.config.command}" for r in cell.results)
+            lines.append(f"{where}: {seed_text} ({span})")
+            lines.extend(f"    {r.config.command or f'(command not recorded; {r.path.name})'}" for r in cell.results)
     return lines
 
 

@@ -8,6 +8,7 @@ case is played exactly once. Stochastic policies draw their noise from one gener
 from __future__ import annotations
 
 import math
+import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Protocol
@@ -130,7 +131,8 @@ def evaluate(policy_factory, params: SimParams, cases, split: str = "test", batc
         records = run_episodes(policy_factory(), params, cases, split, batch_size, seed, progress)
     else:
         parts = [cases[i::workers] for i in range(workers)]
-        with ProcessPoolExecutor(workers) as pool:
+        # spawn, not fork: the kernels' thread pool (OpenMP) must not be forked
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = [pool.submit(_worker, policy_factory, params, part, split, batch_size, seed) for part in parts]
             done = {}
             for f in futures:
@@ -143,6 +145,9 @@ def evaluate(policy_factory, params: SimParams, cases, split: str = "test", batc
 
 
 def _worker(policy_factory, params, cases, split, batch_size, seed):
+    import numba
+
+    numba.set_num_threads(1)  # one process per core already
     return run_episodes(policy_factory(), params, cases, split, batch_size, seed)
 
 

@@ -208,7 +208,7 @@ def orca_work(num_obstacles: int, max_neighbors: int) -> tuple[np.ndarray, np.nd
 # ---- linear programs (half-plane k: point lines[k, 0:2], direction lines[k, 2:4], feasible on its left)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _lp1(lines, base, line_no, radius, opt_x, opt_y, direction_opt, res_x, res_y):
     # Best point on line `line_no` inside the speed circle and left of the lines before it.
     k = base + line_no
@@ -250,7 +250,7 @@ def _lp1(lines, base, line_no, radius, opt_x, opt_y, direction_opt, res_x, res_y
     return True, px + t * dx, py + t * dy
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _lp2(lines, base, count, radius, opt_x, opt_y, direction_opt):
     # Incremental 2-D LP; returns (index of the first infeasible line or count, result).
     if direction_opt:
@@ -270,7 +270,7 @@ def _lp2(lines, base, count, radius, opt_x, opt_y, direction_opt):
     return count, res_x, res_y
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _lp3(lines, count, num_obst, begin, radius, res_x, res_y):
     # Infeasible program: minimise the largest violation of the agent lines, obstacle lines kept hard.
     # Projected lines go to rows count.. of `lines` (the buffer holds 2 * capacity rows).
@@ -311,7 +311,7 @@ def _lp3(lines, count, num_obst, begin, radius, res_x, res_y):
 # ---- neighbour search
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _insert_sorted(idx, dist, base, count, cap, cand, d):
     # Sorted insert into idx/dist[base : base + count], keeping at most cap entries; returns the count.
     if count < cap:
@@ -326,7 +326,7 @@ def _insert_sorted(idx, dist, base, count, cap, cand, d):
     return count
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _obstacle_neighbors(px, py, range_sq, obst_point, obst_next, obst_tree, idx, dist):
     # RVO2's recursive obstacle-tree query, walked without a stack through parent links: a node first
     # visits the child on the agent's side, then (when the agent is within range of its line) tests its
@@ -360,7 +360,7 @@ def _obstacle_neighbors(px, py, range_sq, obst_point, obst_next, obst_tree, idx,
                         wx, wy = px - (ax + r * ex), py - (ay + r * ey)
                     d = wx * wx + wy * wy
                     if d < range_sq:
-                        count = _insert_sorted(idx, dist, 0, count, idx.shape[0], o1, d)
+                        count = _insert_sorted(idx, dist, 0, count, obst_tree.shape[0], o1, d)
                 if far != -1:
                     node = far
                     came_from = -2
@@ -370,9 +370,11 @@ def _obstacle_neighbors(px, py, range_sq, obst_point, obst_next, obst_tree, idx,
     return count
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _agent_neighbors(i, pos, n, px, py, range_sq, max_neighbors, idx, dist, base):
     count = 0
+    if max_neighbors <= 0:
+        return count
     for j in range(n):
         if j == i:
             continue
@@ -388,7 +390,7 @@ def _agent_neighbors(i, pos, n, px, py, range_sq, max_neighbors, idx, dist, base
 # ---- ORCA half-planes
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _obstacle_lines(px, py, vx, vy, r, inv_th, obst_point, obst_dir, obst_next, obst_prev, obst_convex,
                     idx, count, lines):
     # One half-plane per obstacle edge in view (nearest first) unless earlier ones already cover it.
@@ -546,7 +548,7 @@ def _obstacle_lines(px, py, vx, vy, r, inv_th, obst_point, obst_dir, obst_next, 
     return num
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _agent_lines(px, py, vx, vy, r, inv_th, inv_dt, pos, vel, radius, idx, base, count, lines, start):
     # Reciprocal half-planes: each agent takes half of the velocity change u that avoids the other.
     for q in range(count):
@@ -636,25 +638,20 @@ def orca_velocity(i, pos, vel, radius, n, pref_vel_x, pref_vel_y, max_speed, obs
     th_obst = _F32(time_horizon_obst)
     n_obst = obst_point.shape[0]
 
-    # Obstacle candidates in work_idx[:n_obst], agent neighbours in work_idx[n_obst:].
+    # Obstacle candidates in work_idx[:n_obst], agent neighbours in work_idx[n_obst:]. The body stays
+    # branch-free (the helpers accept empty inputs) so that numba's reference-count pruning removes
+    # every array incref/decref, which otherwise cost more than the arithmetic.
     reach = th_obst * speed + r
-    num_on = 0
-    if n_obst > 0:
-        num_on = _obstacle_neighbors(px, py, reach * reach, obst_point, obst_next, obst_tree,
-                                     work_idx[:n_obst], work_dist[:n_obst])
-    num_an = 0
-    if max_neighbors > 0:
-        nd = _F32(neighbor_dist)
-        num_an = _agent_neighbors(i, pos, n, px, py, nd * nd, max_neighbors, work_idx, work_dist, n_obst)
-
+    nd = _F32(neighbor_dist)
+    num_on = _obstacle_neighbors(px, py, reach * reach, obst_point, obst_next, obst_tree, work_idx, work_dist)
+    num_an = _agent_neighbors(i, pos, n, px, py, nd * nd, max_neighbors, work_idx, work_dist, n_obst)
     num_obst = _obstacle_lines(px, py, vx, vy, r, _ONE / th_obst, obst_point, obst_dir, obst_next, obst_prev,
                                obst_convex, work_idx, num_on, work_lines)
     count = _agent_lines(px, py, vx, vy, r, _ONE / _F32(time_horizon), _ONE / _F32(dt), pos, vel, radius,
                          work_idx, n_obst, num_an, work_lines, num_obst)
-
     fail, res_x, res_y = _lp2(work_lines, 0, count, speed, _F32(pref_vel_x), _F32(pref_vel_y), False)
-    if fail < count:
-        res_x, res_y = _lp3(work_lines, count, num_obst, fail, speed, res_x, res_y)
+    # Infeasible (fail < count): minimise the largest violation instead; a no-op when fail == count.
+    res_x, res_y = _lp3(work_lines, count, num_obst, fail, speed, res_x, res_y)
     return np.float64(res_x), np.float64(res_y)
 
 

@@ -1,0 +1,139 @@
+"""Trained diffusion policies: load a checkpoint, act on observations, optionally with guidance.
+
+`load_policy("qsm-a")` / `load_policy("qsm")` load the shipped policies from `src/colson/pretrained/`;
+any other argument is a path to a `.safetensors` checkpoint (an actor file such as a run's best.safetensors, or
+a full training checkpoint such as last.safetensors).
+
+Guidance terms are (cost_fn, weight) pairs; cost_fn(x0_hat, k) gets x0_hat (B, 2) in action units, so the
+velocity it stands for is `policy.v_pref * x0_hat` (m/s), and returns a (B,) cost that the sampler lowers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from colson import checkpoint as ckpt
+from colson.algos.common import action_to_velocity, obs_to_tensors
+from colson.config import TrainConfig, from_dict
+from colson.nets.denoiser import DiffusionActor
+from colson.nets.schedule import GuidanceTerm
+from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
+
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+SHIPPED = {"qsm-a": "qsm-a.safetensors", "qsm": "qsm.safetensors"}
+
+
+class DiffusionPolicy:
+    """A trained actor with its own sampling generator.
+
+    Args:
+        actor: the diffusion actor (weights loaded).
+        config: the training configuration it came from (sim parameters give v_pref and dt).
+        seed: seeds the chain's noise; the same seed and observations give the same actions.
+        name: label for reports.
+        noise_scale: scale of the chain's per-step noise (1 = the trained DDPM sampler).
+    """
+
+    def __init__(self, actor: DiffusionActor, config: TrainConfig, seed: int = 0, name: str = "diffusion",
+                 noise_scale: float = 1.0):
+        self.actor = actor.eval().requires_grad_(False)
+        self.config = config
+        self.name = name
+        self.noise_scale = float(noise_scale)
+        self.v_pref = float(config.sim.robot_v_pref)
+        self.dt = float(config.sim.dt)
+        self.exploration_std = float(config.qsm.exploration_std)
+        self.generator = torch.Generator()
+        self.reseed(seed)
+
+    def reseed(self, seed: int) -> None:
+        """Restart the sampling noise stream."""
+        self.generator.manual_seed(int(seed))
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, seed: int = 0, name: str | None = None) -> "DiffusionPolicy":
+        path = Path(path)
+        state, meta, _ = ckpt.load(path)
+        if "config" not in meta:
+            raise ckpt.CheckpointError(f"{path} has no training config in its sidecar")
+        cfg = from_dict(meta["config"], TrainConfig)
+        actor_state = state.get("actor") if "actor" in state else state.get("algo", {}).get("actor")
+        if actor_state is None:
+            raise ckpt.CheckpointError(f"{path} holds no actor weights")
+        actor = DiffusionActor(cfg.qsm.denoiser, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
+        ckpt.load_module(actor, actor_state, "actor", path)
+        return cls(actor, cfg, seed=seed, name=name or path.stem)
+
+    def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
+            deterministic: bool = True, noise: torch.Tensor | None = None) -> np.ndarray:
+        """Velocities for a batch of observations with the full T-step chain.
+
+        Args:
+            obs: batched observation (any number of pedestrian slots; masked slots are ignored).
+            guidance: optional (cost_fn, weight) terms (see the module docstring).
+            deterministic: True leaves out the training-time exploration noise; the chain's own noise is drawn
+                from this policy's generator (see `reseed`).
+            noise: optional injected chain noise (T + 1, B, 2) for fully deterministic sampling.
+
+        Returns:
+            (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref.
+        """
+        t = obs_to_tensors(obs)
+        # Guided sampling differentiates through the chain, which inference tensors cannot do.
+        with torch.no_grad() if guidance else torch.inference_mode():
+            a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise,
+                                  guidance=guidance, noise_scale=self.noise_scale)
+            if not deterministic and self.exploration_std > 0:
+                a = (a + self.exploration_std * torch.randn(a.shape, generator=self.generator)).clamp(-1, 1)
+        return action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref)
+
+    def act_one(self, robot_state, human_states) -> tuple[float, float]:
+        """One action outside the simulator, from world-frame quantities.
+
+        Args:
+            robot_state: (px, py, vx, vy, gx, gy, theta): position, velocity, goal (m, m/s) and heading (rad).
+            human_states: (N, 4) rows (px, py, vx, vy) of the pedestrians, world frame; N may be 0.
+
+        Returns:
+            (vx, vy) in m/s.
+        """
+        px, py, vx, vy, gx, gy, theta = (float(v) for v in robot_state)
+        hs = np.asarray(human_states, dtype=np.float64).reshape(-1, 4)  # (N, 4)
+        robot = np.array([[gx - px, gy - py, vx, vy, theta]], dtype=np.float32)  # (1, 5)
+        humans = (hs - np.array([px, py, vx, vy]))[None].astype(np.float32)  # (1, N, 4)
+        obs = Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
+                          robot_pos=np.array([[px, py]]), wall_point=np.full((1, 2), np.nan),
+                          target_prev_pos=np.full((1, 2), np.nan))
+        v = self.act(obs)[0]
+        return float(v[0]), float(v[1])
+
+
+def available_policies() -> list[str]:
+    """Shipped names whose files are present."""
+    return [n for n, f in SHIPPED.items() if (PRETRAINED_DIR / f).is_file()]
+
+
+def load_policy(name_or_path: str | Path, seed: int = 0) -> DiffusionPolicy:
+    """Load a shipped policy by name (qsm-a, qsm) or any checkpoint by path.
+
+    Raises:
+        FileNotFoundError: an unknown name or a missing file, listing the names that are available.
+    """
+    key = str(name_or_path)
+    if key in SHIPPED:
+        path = PRETRAINED_DIR / SHIPPED[key]
+        if not path.is_file():
+            have = ", ".join(available_policies()) or "none yet"
+            raise FileNotFoundError(f"shipped policy {key!r} is not installed ({path} missing); available: {have}. "
+                                    f"Train one with `colson train {key}` and pass its best.safetensors path.")
+        return DiffusionPolicy.from_checkpoint(path, seed=seed, name=key)
+    path = Path(key)
+    if path.suffix != ".safetensors" or not path.is_file():
+        have = ", ".join(available_policies()) or "none installed yet"
+        raise FileNotFoundError(f"no policy {key!r}: give a shipped name ({', '.join(SHIPPED)}; installed: {have}) "
+                                f"or the path of a .safetensors checkpoint")
+    return DiffusionPolicy.from_checkpoint(path, seed=seed)

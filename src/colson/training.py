@@ -1,0 +1,420 @@
+"""The collect-then-update training loop (COLSON Algorithm 1 over a batched environment).
+
+    pre-fill: run the ORCA robot until `prefill_episodes` episodes have finished, storing every transition
+    loop:     act on all B envs with the diffusion policy (+ exploration noise) -> env.step -> store transitions
+              -> for every finished episode, `updates_per_episode` gradient updates on uniform minibatches
+              -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
+
+s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
+success and collision, timeouts bootstrap.
+
+Exact resume: a checkpoint holds the learner (networks, optimiser moments, torch generator, alpha), the
+minibatch generator, the loop counters, the replay buffer and the environment (its `CrowdState` arrays and case
+counter; the simulator has no other hidden state). Resuming from any checkpoint, periodic or written on
+SIGINT/SIGTERM, continues the exact trajectory of the uninterrupted run given the same thread count.
+Validation uses its own environment and generator, so it never perturbs training.
+
+Model selection uses only the val split (cases 0..val_episodes-1 of colson.sim.state's val range, disjoint from
+the test cases): `best.safetensors` is the actor with the highest val success rate (ties: fewer collisions,
+then shorter time). The test split is never touched here.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from colson import checkpoint as ckpt
+from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, obs_to_tensors, pad_humans,
+                                 transition_columns, velocity_to_action)
+from colson.algos.qsm import QSM
+from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
+from colson.sim.env import BatchedCrowdEnv
+from colson.sim.state import CrowdState, Observation, Outcome
+
+CSV_FIELDS = ("episodes", "env_steps", "updates", "wall_s", "episodes_per_s", "alpha", "success_rate",
+              "collision_rate", "timeout_rate", "episode_steps", "critic_loss", "score_loss", "q1", "target_q",
+              "grad_q_norm")
+VAL_FIELDS = ("episodes", "updates", "val_success", "val_collision", "val_timeout", "val_time", "best")
+
+
+@dataclass
+class LoopState:
+    """Counters and running statistics of the loop; everything here is saved in checkpoints."""
+
+    episodes: int = 0
+    env_steps: int = 0
+    updates: int = 0
+    update_credit: float = 0.0
+    next_episode_id: int = 0
+    wall_s: float = 0.0
+    next_log: int = 0
+    next_val: int = 0
+    next_ckpt: int = 0
+    best_key: list = field(default_factory=lambda: [-1.0, 0.0, 0.0])
+    best_episodes: int = -1
+
+
+def load_run_config(run_dir: str | Path) -> TrainConfig:
+    """The configuration a run folder was started with (run_dir/config.yaml)."""
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: {run_dir} is not a colson training run folder")
+    return from_yaml(path, TrainConfig)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Environment snapshot (plain arrays, for exact resume)
+
+
+def env_state(env: BatchedCrowdEnv, episode_ids: np.ndarray) -> dict[str, torch.Tensor]:
+    out = {f"crowd.{f.name}": torch.from_numpy(np.ascontiguousarray(getattr(env.state, f.name)))
+           for f in fields(CrowdState)}
+    out["episode_return"] = torch.from_numpy(env.episode_return.copy())
+    out["episode_steps"] = torch.from_numpy(env.episode_steps.copy())
+    out["next_case"] = torch.tensor(env._next, dtype=torch.int64)  # the env's case counter
+    out["episode_ids"] = torch.from_numpy(episode_ids.copy())
+    return out
+
+
+def restore_env(env: BatchedCrowdEnv, saved: dict[str, torch.Tensor]) -> tuple[Observation, np.ndarray]:
+    env.state = CrowdState(**{f.name: saved[f"crowd.{f.name}"].numpy().copy() for f in fields(CrowdState)})
+    env.episode_return = saved["episode_return"].numpy().copy()
+    env.episode_steps = saved["episode_steps"].numpy().copy()
+    env._next = int(saved["next_case"])
+    return env.crowd.observe(env.state), saved["episode_ids"].numpy().copy()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Validation
+
+
+@torch.inference_mode()
+def validate(algo: QSM, cfg: TrainConfig) -> dict[str, float]:
+    """One episode on each of the first `val_episodes` val cases with the full chain, no exploration noise."""
+    n = cfg.val_episodes
+    env = BatchedCrowdEnv(cfg.sim, n, seed=0, split="val", first_case=0)
+    gen = torch.Generator().manual_seed(10_007 * (cfg.seed + 1))  # independent of the training streams
+    obs = env.reset()
+    outcome = np.zeros(n, np.int8)
+    steps = np.zeros(n, np.int64)
+    zero = np.zeros((n, 2))
+    for _ in range(int(math.ceil(cfg.sim.time_limit / cfg.sim.dt)) + 2):
+        active = outcome == Outcome.RUNNING
+        if not active.any():
+            break
+        vel = zero.copy()
+        a = algo.act(obs_to_tensors(obs[active]), deterministic=True, generator=gen)
+        vel[active] = action_to_velocity(a, cfg.sim.robot_v_pref)
+        obs, _, _, _, info = env.step(vel)
+        ended = active & (info["outcome"] != Outcome.RUNNING)
+        outcome[ended] = info["outcome"][ended]
+        steps[ended] = info["episode_steps"][ended]
+    success = outcome == Outcome.SUCCESS
+    return {
+        "val_success": float(success.mean()),
+        "val_collision": float((outcome == Outcome.COLLISION).mean()),
+        "val_timeout": float(((outcome == Outcome.TIMEOUT) | (outcome == Outcome.RUNNING)).mean()),
+        "val_time": float(steps[success].mean() * cfg.sim.dt) if success.any() else cfg.sim.time_limit,
+    }
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Files
+
+
+def save_policy(path: Path, algo: QSM, cfg: TrainConfig, extra: dict) -> Path:
+    """Actor-only checkpoint loadable by colson.policy.DiffusionPolicy."""
+    return ckpt.save(path, {"actor": algo.actor.state_dict()},
+                     {"kind": "policy", "config": to_dict(cfg), **extra})
+
+
+def _save_training(path: Path, algo: QSM, cfg: TrainConfig, loop: LoopState, rng: np.random.Generator,
+                   env: BatchedCrowdEnv, episode_ids: np.ndarray, recent: deque, replay: ReplayBuffer) -> Path:
+    state = {"algo": algo.state_dict(), "env": env_state(env, episode_ids)}
+    meta = {"kind": "training", "config": to_dict(cfg),
+            "loop": {f.name: getattr(loop, f.name) for f in fields(LoopState)},
+            "numpy_rng": rng.bit_generator.state, "recent_outcomes": [int(o) for o in recent]}
+    return ckpt.save(path, state, meta, replay=replay.state_arrays())
+
+
+def _trim_csv(path: Path, max_episodes: int) -> None:
+    """Drop rows written after the checkpoint a run resumes from."""
+    if not path.is_file():
+        return
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return
+    keep = [rows[0]] + [r for r in rows[1:] if r and int(float(r[0])) <= max_episodes]
+    with path.open("w", newline="") as f:
+        csv.writer(f).writerows(keep)
+
+
+class _CsvLog:
+    def __init__(self, path: Path, names: tuple[str, ...]):
+        new = not path.is_file() or path.stat().st_size == 0
+        self.f = path.open("a", newline="")
+        self.w = csv.DictWriter(self.f, fieldnames=list(names), extrasaction="ignore")
+        if new:
+            self.w.writeheader()
+
+    def write(self, row: dict) -> None:
+        self.w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+        self.f.flush()
+
+    def close(self) -> None:
+        self.f.close()
+
+
+class _Signals:
+    """Turns SIGINT/SIGTERM into a flag checked once per env step (main thread only)."""
+
+    def __init__(self):
+        self.received: int | None = None
+        self._old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.received = signum
+
+    def __exit__(self, *exc):
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The loop
+
+
+def _store(replay: ReplayBuffer, obs: Observation, action: np.ndarray, reward, next_obs: Observation, terminated,
+           truncated, episode_ids: np.ndarray, steps: np.ndarray) -> None:
+    slots = replay.columns["mask"][0][0]
+    humans, mask = pad_humans(obs.humans, obs.mask, slots)
+    next_humans, next_mask = pad_humans(next_obs.humans, next_obs.mask, slots)
+    replay.add(robot=obs.robot, humans=humans, mask=mask, action=action.astype(np.float32),
+               reward=np.asarray(reward, np.float32), next_robot=next_obs.robot, next_humans=next_humans,
+               next_mask=next_mask, terminated=np.asarray(terminated, bool), truncated=np.asarray(truncated, bool),
+               episode_id=episode_ids.copy(), step_idx=(steps - 1).astype(np.int32))
+
+
+def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
+             episode_ids: np.ndarray, loop: LoopState) -> Observation:
+    """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
+    done = 0
+    v_pref = cfg.sim.robot_v_pref
+    while done < cfg.prefill_episodes:
+        vel = env.orca_actions()
+        action = velocity_to_action(vel, v_pref)
+        obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
+        _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"])
+        ended = term | trunc
+        done += int(ended.sum())
+        k = int(ended.sum())
+        episode_ids[ended] = loop.next_episode_id + np.arange(k)
+        loop.next_episode_id += k
+        obs = obs2
+    return obs
+
+
+def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> Path:
+    """Train QSM / QSM-A and keep the best actor by validation success.
+
+    Args:
+        cfg: the run's configuration (written to out_dir/config.yaml; on resume it must equal that file).
+        out_dir: run folder: config.yaml, last.safetensors (+ .json, .replay.npz), best.safetensors (+ .json),
+            progress.csv, val.csv, tb/ (TensorBoard).
+        resume: continue from out_dir/last.safetensors.
+        progress: show a tqdm bar (episodes/s, recent success rate, alpha).
+
+    Returns:
+        out_dir/best.safetensors once training is done; out_dir/last.safetensors if interrupted by SIGINT or
+        SIGTERM (after writing it).
+    """
+    out = Path(out_dir)
+    last_path, best_path = out / "last.safetensors", out / "best.safetensors"
+    if resume:
+        saved_cfg = load_run_config(out)
+        if saved_cfg != cfg:
+            raise ValueError(f"resume config differs from {out / 'config.yaml'}; resume with that config")
+        if not last_path.is_file():
+            raise FileNotFoundError(f"nothing to resume: {last_path} not found")
+    else:
+        if last_path.exists() or best_path.exists():
+            raise FileExistsError(f"{out} already holds a run; resume it or choose another folder")
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.yaml").write_text(to_yaml(cfg))
+    torch.set_num_threads(cfg.torch_threads)
+
+    spec = ObsSpec.from_sim(cfg.sim)
+    algo = QSM(cfg.qsm, spec, seed=cfg.seed)
+    rng = np.random.default_rng([cfg.seed, 17])
+    env = BatchedCrowdEnv(cfg.sim, cfg.num_envs, seed=cfg.seed, split="train")
+    replay = ReplayBuffer(cfg.replay_capacity, transition_columns(cfg.sim.num_humans, spec))
+    loop = LoopState(next_log=cfg.log_every_episodes, next_val=cfg.val_every_episodes or -1,
+                     next_ckpt=cfg.checkpoint_every_episodes)
+    recent: deque = deque(maxlen=cfg.success_window)
+
+    if resume:
+        state, meta, replay_arrays = ckpt.load(last_path, with_replay=True)
+        for name in ("actor", "critic", "critic_targ"):
+            ckpt.check_shapes(getattr(algo, name), state["algo"][name], name, last_path)
+        algo.load_state_dict(state["algo"])
+        replay.load_state_arrays(replay_arrays)
+        rng.bit_generator.state = meta["numpy_rng"]
+        for k, v in meta["loop"].items():
+            setattr(loop, k, v)
+        recent.extend(meta["recent_outcomes"])
+        obs, episode_ids = restore_env(env, state["env"])
+        for name in ("progress.csv", "val.csv"):
+            _trim_csv(out / name, loop.episodes)
+    else:
+        obs = env.reset()
+        episode_ids = np.arange(cfg.num_envs, dtype=np.int64)
+        loop.next_episode_id = cfg.num_envs
+        obs = _prefill(env, obs, replay, cfg, episode_ids, loop)
+    algo.alpha = cfg.qsm.alpha_at(loop.episodes)
+
+    log = _CsvLog(out / "progress.csv", CSV_FIELDS)
+    val_log = _CsvLog(out / "val.csv", VAL_FIELDS)
+    writer = _tensorboard(out, loop.episodes)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.num_episodes, initial=loop.episodes, unit="ep", dynamic_ncols=True, file=sys.stderr)
+    sums: dict[str, float] = {}
+    n_sums = 0
+    ep_steps: list[int] = []
+    t_start, wall_start = time.perf_counter(), loop.wall_s
+    eps_start = loop.episodes
+    v_pref = cfg.sim.robot_v_pref
+    interrupted = False
+    try:
+        with _Signals() as signals:
+            while loop.episodes < cfg.num_episodes:
+                action = algo.act(obs_to_tensors(obs), deterministic=False)
+                obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
+                _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"])
+                loop.env_steps += cfg.num_envs
+                ended = term | trunc
+                k = int(ended.sum())
+                if k:
+                    recent.extend(int(o) for o in info["outcome"][ended])
+                    ep_steps.extend(int(s) for s in info["episode_steps"][ended])
+                    episode_ids[ended] = loop.next_episode_id + np.arange(k)
+                    loop.next_episode_id += k
+                    loop.episodes += k
+                    if bar is not None:
+                        bar.update(min(k, cfg.num_episodes - bar.n))
+                    # One (or updates_per_episode) gradient update per finished episode, with alpha of Eq. (8).
+                    algo.alpha = cfg.qsm.alpha_at(loop.episodes)
+                    loop.update_credit += k * cfg.updates_per_episode
+                    n_up = int(loop.update_credit)
+                    loop.update_credit -= n_up
+                    for _ in range(n_up):
+                        metrics = algo.update(replay.sample(cfg.qsm.batch_size, rng))
+                        for key, v in metrics.items():
+                            sums[key] = sums.get(key, 0.0) + v
+                        n_sums += 1
+                    loop.updates += n_up
+                obs = obs2
+                loop.wall_s = wall_start + time.perf_counter() - t_start
+                done = loop.episodes >= cfg.num_episodes
+
+                if loop.episodes >= loop.next_log or done:
+                    loop.next_log = (loop.episodes // cfg.log_every_episodes + 1) * cfg.log_every_episodes
+                    row = _log_row(loop, recent, sums, n_sums, ep_steps, algo.alpha,
+                                   (loop.episodes - eps_start) / max(loop.wall_s - wall_start, 1e-9))
+                    log.write(row)
+                    if writer is not None:
+                        for key, v in row.items():
+                            if key != "episodes" and isinstance(v, (int, float)) and math.isfinite(v):
+                                writer.add_scalar(f"train/{key}", v, loop.episodes)
+                    if bar is not None:
+                        bar.set_postfix(success=f"{row['success_rate']:.2f}", alpha=f"{algo.alpha:.1f}",
+                                        upd=loop.updates, refresh=False)
+                    sums, n_sums, ep_steps = {}, 0, []
+
+                if (loop.next_val > 0 and loop.episodes >= loop.next_val) or (done and cfg.val_every_episodes):
+                    if loop.next_val > 0:
+                        loop.next_val = (loop.episodes // cfg.val_every_episodes + 1) * cfg.val_every_episodes
+                    _validate_and_select(algo, cfg, loop, best_path, val_log, writer, bar)
+
+                if loop.episodes >= loop.next_ckpt or done:
+                    loop.next_ckpt = (loop.episodes // cfg.checkpoint_every_episodes + 1) \
+                        * cfg.checkpoint_every_episodes
+                    _save_training(last_path, algo, cfg, loop, rng, env, episode_ids, recent, replay)
+
+                if signals.received is not None and not done:
+                    _save_training(last_path, algo, cfg, loop, rng, env, episode_ids, recent, replay)
+                    interrupted = True
+                    print(f"\ninterrupted (signal {signals.received}) at {loop.episodes} episodes; "
+                          f"checkpoint written to {last_path}; continue with resume=True", file=sys.stderr)
+                    break
+    finally:
+        log.close()
+        val_log.close()
+        if writer is not None:
+            writer.close()
+        if bar is not None:
+            bar.close()
+    if interrupted:
+        return last_path
+    if not best_path.is_file():  # validation disabled: the final actor is the result
+        save_policy(best_path, algo, cfg, {"episodes": loop.episodes, "updates": loop.updates, "val": None})
+    return best_path
+
+
+def _tensorboard(out: Path, step: int):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is a declared dependency; keep training if it is missing anyway
+        return None
+    return SummaryWriter(str(out / "tb"), purge_step=step if step > 0 else None)
+
+
+def _log_row(loop: LoopState, recent: deque, sums: dict, n: int, ep_steps: list, alpha: float, rate: float) -> dict:
+    outcomes = np.asarray(recent, dtype=np.int64)
+    frac = (lambda o: float((outcomes == o).mean())) if len(outcomes) else (lambda o: float("nan"))
+    row = {"episodes": loop.episodes, "env_steps": loop.env_steps, "updates": loop.updates,
+           "wall_s": loop.wall_s, "episodes_per_s": rate, "alpha": alpha,
+           "success_rate": frac(Outcome.SUCCESS), "collision_rate": frac(Outcome.COLLISION),
+           "timeout_rate": frac(Outcome.TIMEOUT),
+           "episode_steps": float(np.mean(ep_steps)) if ep_steps else float("nan")}
+    for key in ("critic_loss", "score_loss", "q1", "target_q", "grad_q_norm"):
+        row[key] = sums[key] / n if n and key in sums else float("nan")
+    return row
+
+
+def _validate_and_select(algo: QSM, cfg: TrainConfig, loop: LoopState, best_path: Path, val_log: _CsvLog,
+                         writer, bar) -> None:
+    val = validate(algo, cfg)
+    key = [val["val_success"], -val["val_collision"], -val["val_time"]]
+    better = key > loop.best_key
+    if better:
+        loop.best_key = key
+        loop.best_episodes = loop.episodes
+        save_policy(best_path, algo, cfg, {"episodes": loop.episodes, "updates": loop.updates, "val": val})
+    val_log.write({"episodes": loop.episodes, "updates": loop.updates, **val, "best": int(better)})
+    if writer is not None:
+        for k, v in val.items():
+            writer.add_scalar(f"val/{k[4:]}", v, loop.episodes)
+    if bar is not None:
+        bar.write(f"val @ {loop.episodes} ep: success {val['val_success']:.2f}, collision "
+                  f"{val['val_collision']:.2f}, time {val['val_time']:.2f} s{' (best)' if better else ''}")

@@ -1,0 +1,80 @@
+import numpy as np
+import pytest
+
+from colson.sim.scenarios import case_seed, generate, scenario_walls
+from colson.sim.state import SimParams
+
+# the reference's test case 0 (seed 1000) pedestrian starts
+CASE0 = [(-2.6626, -2.8380), (-3.6025, 0.1590), (3.7671, 0.7452), (1.8872, -3.1112), (-3.4340, 2.7513)]
+
+
+def test_test_case_0_is_the_papers():
+    e = generate(SimParams(), "test", 0)
+    np.testing.assert_allclose(e.human_pos, CASE0, atol=1e-4)
+    np.testing.assert_allclose(e.human_goal, -e.human_pos)
+    np.testing.assert_array_equal(e.robot_pos, [0, -4])
+    np.testing.assert_array_equal(e.robot_goal, [0, 4])
+
+
+def test_matches_legacy_global_rng_draw_order():
+    """Independent re-derivation with np.random's global legacy stream, as CrowdNav draws it."""
+    for case in (0, 17, 333):
+        np.random.seed(1000 + case)
+        humans = []
+        agents = [((0.0, -4.0), (0.0, 4.0))]
+        for _ in range(5):
+            while True:
+                angle = np.random.random() * np.pi * 2
+                nx = (np.random.random() - 0.5)
+                ny = (np.random.random() - 0.5)
+                px, py = 4 * np.cos(angle) + nx, 4 * np.sin(angle) + ny
+                if not any(np.linalg.norm((px - a[0][0], py - a[0][1])) < 0.8
+                           or np.linalg.norm((px - a[1][0], py - a[1][1])) < 0.8 for a in agents):
+                    break
+            humans.append((px, py))
+            agents.append(((px, py), (-px, -py)))
+        np.testing.assert_array_equal(generate(SimParams(), "test", case).human_pos, humans)
+
+
+def test_split_seed_ranges_are_disjoint():
+    test = {case_seed("test", i) for i in range(500)}
+    val = {case_seed("val", i) for i in range(100)}
+    train = {case_seed("train", i) for i in range(0, 10**7, 9973)}
+    assert not (test & val) and not (test & train) and not (val & train)
+    with pytest.raises(ValueError, match="case must be in 0..499"):
+        case_seed("test", 500)
+    with pytest.raises(ValueError, match="split must be one of"):
+        case_seed("dev", 0)
+
+
+@pytest.mark.parametrize("n", [20, 40, 80])
+def test_dense_crowds_terminate_with_spacing(n):
+    e = generate(SimParams(num_humans=n), "test", 1)
+    assert e.human_pos.shape == (n, 2) and np.isfinite(e.human_pos).all()
+    if n == 20:  # the original rule is still satisfiable: full 0.8 m spacing
+        d = np.linalg.norm(e.human_pos[:, None] - e.human_pos[None], axis=-1) + np.eye(n) * 9
+        assert d.min() >= 0.8
+
+
+def test_square_crossing_goals_on_other_side():
+    e = generate(SimParams(scenario="square_crossing"), "test", 3)
+    assert (np.sign(e.human_pos[:, 0]) != np.sign(e.human_goal[:, 0])).all()
+
+
+def test_corridor_and_companion_layout():
+    p = SimParams(scenario="corridor", num_humans=3)
+    walls = scenario_walls(p)
+    assert len(walls.polygons) == 2 and walls.segments.shape == (8, 2, 2)
+    e = generate(p, "test", 0)
+    assert (np.abs(e.human_pos[:, 0]) < p.corridor_width / 2).all() and (e.human_pos[:, 1] > 0).all()
+    c = generate(SimParams(scenario="companion"), "test", 0)
+    assert c.target == 0 and c.human_pos[0, 1] < -2 and c.human_goal[0, 1] > 3
+
+
+def test_bad_parameters_name_the_field():
+    with pytest.raises(ValueError, match="scenario must be one of circle_crossing"):
+        SimParams(scenario="maze")
+    with pytest.raises(ValueError, match="human_radius must be a finite number > 0"):
+        SimParams(human_radius=-0.3)
+    with pytest.raises(ValueError, match="human_model must be one of orca, sf"):
+        SimParams(human_model="rvo")
