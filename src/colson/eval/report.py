@@ -231,7 +231,7 @@ class Column:
     scale: float
     digits: int
     better: str
-    """"max" or "min": which mean is bold."""
+    """Which mean is bold: "max" or "min"."""
 
 
 SUCCESS = Column("success_rate", "Success [%] ↑", r"Success [\%] $\uparrow$", 100.0, 2, "max")

@@ -287,8 +287,9 @@ def aggregate_seeds(results: Sequence[Mapping]) -> dict[str, tuple[float, float]
 
     Args:
         results: one metric dict per seed (e.g. the JSON objects of ``colson eval --json``). Only keys whose
-            value is a number (not a bool) in every dict are aggregated; ``None`` counts as NaN, and a NaN
-            makes that key's mean and std NaN.
+            value is a number (not a bool) or ``None`` in every dict are aggregated. ``None`` (how the JSON
+            files store NaN and inf) counts as NaN, and a NaN makes that key's mean and std NaN; a key that
+            is ``None`` in every dict is left out.
 
     Returns:
         {key: (mean, std)}.
