@@ -1,5 +1,7 @@
 """The paper's reference rows, on its own 500 test cases: ORCA robot against ORCA and social-force crowds."""
 
+from pathlib import Path
+
 import pytest
 
 from colson.eval.metrics import aggregate
@@ -14,11 +16,10 @@ PAPER = {
     ("sf", False): (0.190, 0.810, 10.82, -0.088),
 }
 
-# per-case outcomes of the original social-force environment (social_force.md, 9C), cases 0-99
-SF_VISIBLE = ("ssssscsssc ssssssscss ssssssssss scssssssss sssssccsss "
-              "scssssscss ssssssssss ssssssssss ssssssssss ssssssscss").replace(" ", "")
-SF_INVISIBLE = ("cccccccccc ccccsscccs cccccccccc cccscccccc ccccccccss "
-                "cccccccccc ccccsscccc cscccsccss ccscccscsc sccccccccs").replace(" ", "")
+# per-case outcomes (s/c) of the original social-force environment with the ORCA robot, test cases 0-499,
+# visible then invisible (social_force.md, section 9C)
+_LINES = (Path(__file__).parent / "data" / "sf_reference_outcomes.txt").read_text().split()
+SF_VISIBLE, SF_INVISIBLE = _LINES[0], _LINES[1]
 
 
 @pytest.mark.parametrize("key", list(PAPER), ids=lambda k: f"{k[0]}-{'visible' if k[1] else 'invisible'}")
@@ -36,7 +37,7 @@ def test_orca_reference_row(key):
 @pytest.mark.parametrize("visible,expected", [(True, SF_VISIBLE), (False, SF_INVISIBLE)])
 def test_social_force_outcomes_case_by_case(visible, expected):
     p = SimParams(human_model="sf", robot_visible=visible)
-    recs = run_episodes(OrcaRobot(), p, range(100))
+    recs = run_episodes(OrcaRobot(), p, range(500))
     got = "".join("s" if r.outcome == Outcome.SUCCESS else "c" for r in recs)
     assert got == expected
 

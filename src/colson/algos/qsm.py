@@ -122,8 +122,8 @@ class QSM:
         self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)
         self.critic = TwinCritic(cfg.critic, cfg.gnn, *dims).to(self.device)
         self.critic_targ = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, foreach=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
         self.target_schedule = self.actor.schedule.respace(cfg.target_sampling_steps)
         self.discount = cfg.gamma ** (obs_spec.dt * obs_spec.v_pref)
         self.generator = torch.Generator().manual_seed(seed + 1)
@@ -182,7 +182,7 @@ class QSM:
         # Eq. (7): Polyak averaging of the target critics.
         polyak(self.critic_targ, self.critic, cfg.tau)
         self.num_updates += 1
-        metrics.update(critic_loss=float(critic_loss), q1=float(q1.mean()), target_q=float(target_q.mean()),
+        metrics.update(critic_loss=float(critic_loss.detach()), q1=float(q1.detach().mean()), target_q=float(target_q.mean()),
                        alpha=float(self.alpha))
         return metrics
 
@@ -207,7 +207,7 @@ class QSM:
         self.actor_opt.zero_grad(set_to_none=True)
         score_loss.backward()
         self.actor_opt.step()
-        return {"score_loss": float(score_loss), "grad_q_norm": float(grad_q.norm(dim=-1).mean())}
+        return {"score_loss": float(score_loss.detach()), "grad_q_norm": float(grad_q.norm(dim=-1).mean())}
 
     # ----------------------------------------------------------------------------------------------------------
     def state_dict(self) -> dict:
