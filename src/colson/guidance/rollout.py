@@ -1,0 +1,102 @@
+"""A trained diffusion policy steered at inference time by guidance costs, as a rollout `RobotPolicy`.
+
+Per env step: the observation's robot position, nearest wall point and companion target's previous position
+give the cost terms (`colson.guidance.costs.build_guidance`), each row's chain noise is drawn from that row's
+own generator, and the guided reverse chain (`colson.nets.schedule.sample`, step S2) yields actions that are
+mapped to velocities exactly as unguided ones. No weights change; several terms compose by adding their
+weighted costs before the gradient.
+
+How Algorithms 2 and 3 are read where they are misprinted or loose:
+
+- x0_hat = x_T / sqrt(abar_tau) - ...: x_T is a slip for the current iterate x_tau (the network is evaluated at
+  x_tau in the same line); x_tau is used.
+- x_{tau-1} ~ N(mu_tau, sigma_tau I): sigma_tau is defined as the square root of the posterior variance, i.e. a
+  standard deviation, so the covariance is sigma_tau^2 I: x_{tau-1} = mu_tau + sigma_tau z, z ~ N(0, I).
+- The sign of Psi: Algorithm 1 regresses Psi onto +alpha grad_a Q, but Algorithms 2 and 3 use Psi as a noise
+  prediction, x0_hat = (x_tau - sqrt(1 - abar) Psi) / sqrt(abar), which climbs Q only if Psi points along
+  -grad_a Q. The project regresses eps_theta onto -alpha grad_a Q (the official QSM convention, see
+  `colson.algos.qsm`), so x0_hat = (x - sqrt(1 - abar) eps) / sqrt(abar) climbs Q and guidance subtracts the
+  cost gradient from it.
+- Algorithm 3's posterior mean mu_tau uses x_0 where the guided x0_hat is meant (x_0 does not exist yet inside
+  the loop; Algorithm 2 writes x0_hat in the same line); x0_hat is used.
+- Algorithm 3's J_c prints p^i_t; its input and text give p^i_{t-1}, which is used (see `costs`).
+- grad_{x_tau} J(x0_hat) is the full derivative through the noise network, not only d x0_hat / d x_tau =
+  1 / sqrt(abar); the sampler backpropagates through eps_theta.
+- Weights: the paper guides with weight 1; each term here carries a weight w >= 0 (J <- sum w J).
+- Actions are in [-1, 1]^2, not m/s: the costs see v = action_to_velocity(x0_hat), the velocity that would be
+  executed.
+- The last step (tau = 1) has sigma_1 = 0, so it is unguided in the paper as well as here.
+
+Evaluation samples the chain without the training-time exploration noise (`DiffusionPolicy.act`'s
+deterministic=True); the chain's own noise stays, drawn per row.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from colson.guidance import GUIDANCE_NAMES
+from colson.guidance.costs import build_guidance
+
+
+def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: int = 2) -> torch.Tensor:
+    """The chain's noise, each row's from its own generator, so a row's actions do not depend on its batch.
+
+    Args:
+        rngs: one generator per row.
+        num_steps: K, the chain length.
+        action_dim: A.
+
+    Returns:
+        (K + 1, B, A) float32 standard normal draws, the layout `colson.nets.schedule.sample` takes.
+    """
+    if len(rngs) == 0:
+        return torch.zeros((num_steps + 1, 0, action_dim), dtype=torch.float32)
+    draws = np.stack([rng.standard_normal((num_steps + 1, action_dim)) for rng in rngs], axis=1)  # (K+1, B, A)
+    return torch.from_numpy(draws.astype(np.float32))
+
+
+class GuidedDiffusionRobot:
+    """`colson.eval.rollouts.RobotPolicy` over a `colson.policy.DiffusionPolicy`, with optional guidance.
+
+    Args:
+        policy: the trained policy (its actor, v_pref and noise_scale are used; its own generator is not).
+        terms: (name, weight) pairs, name in GUIDANCE_NAMES, weight >= 0; empty or all-zero weights sample
+            exactly the unguided actions under the same noise.
+        name: label for reports (default: the policy's).
+    """
+
+    def __init__(self, policy, terms: Sequence[tuple[str, float]] = (), name: str | None = None):
+        self.policy = policy
+        checked = []
+        for term_name, weight in terms:
+            weight = float(weight)
+            if term_name not in GUIDANCE_NAMES:
+                raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)}; got {term_name!r}")
+            if not (np.isfinite(weight) and weight >= 0):
+                raise ValueError(f"guidance weight must be a finite number >= 0; got {weight!r} for {term_name!r}")
+            checked.append((term_name, weight))
+        self.terms = tuple(checked)
+        self.name = name or getattr(policy, "name", "diffusion")
+
+    def act(self, obs, state, crowd, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        """World-frame velocities for a batch.
+
+        Args:
+            obs: `colson.sim.state.Observation` (B rows).
+            state: the simulator state (unused: everything guidance needs is in `obs`).
+            crowd: the `colson.sim.crowd.Crowd`; its params give dt and the robot radius.
+            rngs: one generator per row, seeded per test case.
+
+        Returns:
+            (B, 2) float64 velocities (m/s), |v| <= the policy's v_pref.
+        """
+        b = obs.batch_size
+        if len(rngs) != b:
+            raise ValueError(f"need one generator per row: {b} rows, {len(rngs)} generators")
+        noise = row_noise(rngs, self.policy.actor.schedule.num_steps, self.policy.actor.action_dim)
+        guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
+        return self.policy.act(obs, guidance=guidance or None, noise=noise)
