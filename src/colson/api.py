@@ -48,6 +48,8 @@ class EvalSpec:
     """Worker processes; results equal one worker's."""
     batch_size: int = 256
     """Cases stepped together per worker."""
+    torch_threads: int = 1
+    """Torch intra-op threads per process for diffusion policies."""
     method: str | None = None
     """Display name in reports (defaults to the policy name)."""
     train_seed: int | None = None
@@ -63,6 +65,8 @@ class EvalSpec:
                              f"{self.split!r}; got first_case={self.first_case}, episodes={self.episodes}")
         if not (isinstance(self.workers, int) and self.workers >= 1):
             raise ValueError(f"workers must be an integer >= 1; got {self.workers!r}")
+        if not (isinstance(self.torch_threads, int) and self.torch_threads >= 1):
+            raise ValueError(f"torch_threads must be an integer >= 1; got {self.torch_threads!r}")
         if not (isinstance(self.batch_size, int) and self.batch_size >= 1):
             raise ValueError(f"batch_size must be an integer >= 1; got {self.batch_size!r}")
         parse_guidance(self.guidance)
@@ -88,21 +92,25 @@ def parse_guidance(terms) -> list[tuple[str, float]]:
     return out
 
 
-def make_policy(name: str, guidance: tuple[str, ...] = ()):
+def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 1):
     """Build a robot policy for rollouts from a name or a checkpoint path."""
     if name in BUILTIN_POLICIES:
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only, not to {name!r}")
         return BUILTIN_POLICIES[name]()
+    import torch
+
     from colson.guidance.rollout import GuidedDiffusionRobot
     from colson.policy import load_policy
+
+    torch.set_num_threads(torch_threads)
 
     return GuidedDiffusionRobot(load_policy(name), parse_guidance(guidance), name=name)
 
 
 def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[EpisodeRecord]]:
     """Run an evaluation; returns (result object as written to JSON, episode records)."""
-    factory = functools.partial(make_policy, spec.policy, tuple(spec.guidance))
+    factory = functools.partial(make_policy, spec.policy, tuple(spec.guidance), spec.torch_threads)
     factory()  # fail early, in this process, on a bad policy name or checkpoint
     cases = range(spec.first_case, spec.first_case + spec.episodes)
     bar = None

@@ -48,6 +48,7 @@ def main():
 @click.option("--guidance", multiple=True, help="NAME[:WEIGHT], repeatable: wall, companion.")
 @click.option("--workers", type=int, default=1, show_default=True)
 @click.option("--batch-size", type=int, default=256, show_default=True)
+@click.option("--torch-threads", type=int, default=1, show_default=True, help="Per process, diffusion policies.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the policy's sampling noise.")
 @click.option("--method", default=None, help="Display name in reports.")
 @click.option("--train-seed", type=int, default=None, help="Training seed of the policy (multi-seed tables).")
@@ -57,7 +58,8 @@ def main():
               help="Draw the first episode's trajectories to this PNG/SVG.")
 @click.option("--progress/--no-progress", default=True)
 def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, episodes, first_case, split, guidance,
-             workers, batch_size, seed, method, train_seed, json_path, csv_path, render_path, progress):
+             workers, batch_size, torch_threads, seed, method, train_seed, json_path, csv_path, render_path,
+             progress):
     """Evaluate a robot policy and print every metric."""
     from colson import api
 
@@ -65,7 +67,8 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, episode
         spec = api.EvalSpec(policy=policy or api.DEFAULT_POLICY,
                             sim=_sim_params(scenario, human_model, visible, humans, kinematics),
                             episodes=episodes, first_case=first_case, split=split, seed=seed,
-                            guidance=tuple(guidance), workers=workers, batch_size=batch_size, method=method,
+                            guidance=tuple(guidance), workers=workers, batch_size=batch_size,
+                            torch_threads=torch_threads, method=method,
                             train_seed=train_seed)
         result, records = api.evaluate(spec, progress=progress)
         api.write_results(result, records, json_path, csv_path)

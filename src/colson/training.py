@@ -65,6 +65,17 @@ class LoopState:
     best_episodes: int = -1
 
 
+def pin_torch_threads(n: int) -> None:
+    """Re-apply torch's intra-op thread count.
+
+    numba's first parallel kernel launch (the simulator's pedestrian step) resets the shared OpenMP thread count,
+    and two intra-op threads on the 2-core machine made elementwise ops up to 60x slower next to TensorBoard's
+    writer thread (measured), so the loop re-checks this after env steps.
+    """
+    if torch.get_num_threads() != n:
+        torch.set_num_threads(n)
+
+
 def load_run_config(run_dir: str | Path) -> TrainConfig:
     """The configuration a run folder was started with (run_dir/config.yaml)."""
     path = Path(run_dir) / "config.yaml"
@@ -117,6 +128,7 @@ def validate(algo: QSM, cfg: TrainConfig) -> dict[str, float]:
         a = algo.act(obs_to_tensors(obs[active]), deterministic=True, generator=gen)
         vel[active] = action_to_velocity(a, cfg.sim.robot_v_pref)
         obs, _, _, _, info = env.step(vel)
+        pin_torch_threads(cfg.torch_threads)
         ended = active & (info["outcome"] != Outcome.RUNNING)
         outcome[ended] = info["outcome"][ended]
         steps[ended] = info["episode_steps"][ended]
@@ -222,6 +234,7 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
         vel = env.orca_actions()
         action = velocity_to_action(vel, v_pref)
         obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
+        pin_torch_threads(cfg.torch_threads)
         _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"])
         ended = term | trunc
         done += int(ended.sum())
@@ -310,6 +323,7 @@ def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress:
             while loop.episodes < cfg.num_episodes:
                 action = algo.act(obs_to_tensors(obs), deterministic=False)
                 obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
+                pin_torch_threads(cfg.torch_threads)
                 _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"])
                 loop.env_steps += cfg.num_envs
                 ended = term | trunc

@@ -1,3 +1,7 @@
-"""Inference-time guidance of a trained diffusion policy (the paper's Algorithms 2 and 3)."""
+"""Inference-time guidance of a trained diffusion policy (the paper's Algorithms 2 and 3).
+
+`costs` holds the cost functions and `build_guidance`, `rollout` the guided rollout policy. Neither is imported
+here, so that reading GUIDANCE_NAMES (config validation, the CLI) does not load torch.
+"""
 
 GUIDANCE_NAMES = ("wall", "companion")

@@ -20,10 +20,11 @@ Wall cost J_w (Algorithm 2), p^r_t the robot's position, p^w the nearest wall po
               -c (|xi| + 1)          if c <= 0                         (the step would cross over p^w)
 
 The paper writes v_before . x0_hat in (4); v is a positive multiple of x0_hat, so the sign test is the same.
-With several walls only one p^w enters: the simulator's observation gives the nearest point over all wall
-segments (`colson.sim.kernels.nearest_wall_point`), as the algorithm's input "nearest point of the wall p^w"
-reads. Summing J_w over walls would instead reward heading towards a far wall whenever that lowers a near
-one's cosine, and the nearest wall is the one a single step of at most v_pref dt can reach.
+With several walls only one p^w enters: the observation gives the nearest point over all wall segments
+(`colson.sim.kernels.nearest_wall_point`), which is what the algorithm's single input p^w names. It keeps the
+cost local: one step moves the robot at most v_pref dt (0.25 m), so only the nearest wall can be reached, while
+a sum over walls would add exp(-xi^2) terms from walls out of reach (0.06 at 2 m) and steer by them. The price:
+where two walls are equally near (a corridor's centre line) p^w jumps from one to the other.
 
 Companion cost J_c (Algorithm 3), p^i_{t-1} the target pedestrian's position one step ago:
 

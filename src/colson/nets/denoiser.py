@@ -27,8 +27,10 @@ from colson.nets.schedule import GuidanceTerm, Schedule, sample
 class DenoiserConfig:
     """Noise-network shape and diffusion chain."""
 
-    hidden: tuple[int, ...] = (256, 256)
-    """Hidden widths of the Mish MLP (measured against (256, 256, 256) in benchmarks/train_throughput.py)."""
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden widths of the Mish MLP. The papers give none; 2x128 is the widest that meets the sampling targets
+    (< 5 ms per action for one robot, >= 3,000 actions/s for 256 envs, full 100-step chain) on the 2-core CPU,
+    where 2x256 reaches about 1,900 actions/s and 3x256 about 1,000 (benchmarks/train_throughput.py)."""
     time_embed_dim: int = 32
     """Width of the sinusoidal step embedding and of its MLP output."""
     num_steps: int = 100
@@ -61,7 +63,9 @@ def mish(x: torch.Tensor) -> torch.Tensor:
     """
     if x.numel() < _MISH_FORMULA_MIN_NUMEL:
         return F.mish(x)
-    n = torch.exp(x.clamp(max=20.0))  # mish(x) = x to float32 precision above 20
+    # Clamped on both sides: mish(x) = x to float32 precision above 20, and below -20 the error is < 1e-7 while
+    # exp of very negative inputs would produce denormals, which cost ~100x on this CPU (measured).
+    n = torch.exp(x.clamp(-20.0, 20.0))
     half_p = torch.addcmul(n, n, n, value=0.5)  # (e^2x + 2 e^x) / 2
     return x * half_p / (half_p + 1.0)
 

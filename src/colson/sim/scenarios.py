@@ -145,12 +145,17 @@ def _legacy(seed: int) -> np.random.RandomState:
     return _RNG
 
 
+_BLOCK_HINT: dict[tuple, int] = {}  # draws that sufficed before, per (sampler, size): dense crowds reject a lot
+
+
 def _draw(rs: np.random.RandomState, block: int, fill, *args) -> int:
     """Run a rejection sampler on rs's uniform stream, extending the stream until it suffices."""
-    u = rs.random_sample(block)
+    key = (fill.__name__, args[0])
+    u = rs.random_sample(max(block, _BLOCK_HINT.get(key, 0)))
     while True:
         used = fill(u, *args)
         if used >= 0:
+            _BLOCK_HINT[key] = max(_BLOCK_HINT.get(key, 0), int(used * 1.5))
             return used
         u = np.concatenate([u, rs.random_sample(u.shape[0])])
 
