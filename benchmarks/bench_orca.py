@@ -16,7 +16,7 @@ import time
 import numba
 import numpy as np
 
-from colson.sim.orca import build_obstacles, orca_velocity, orca_work
+from colson.sim.orca import build_obstacles, orca_velocity
 
 DT, NEIGHBOR_DIST, MAX_NEIGHBORS, HORIZON, HORIZON_OBST = 0.25, 10.0, 10, 5.0, 5.0
 RADIUS, STEPS = 0.31, 40
@@ -32,12 +32,14 @@ def scenes(n: int, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 @numba.njit(cache=True)
-def _run_colson(starts, goals, obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree):
+def _run_colson(starts, goals, obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, dt,
+                neighbor_dist, max_neighbors, horizon, horizon_obst, agent_radius):
+    # Settings arrive as runtime values, as in the simulator (module constants would be compiled in).
     count, n = starts.shape[0], starts.shape[1]
-    work_lines, work_idx, work_dist = (np.empty((2 * (obst_point.shape[0] + MAX_NEIGHBORS), 4), np.float32),
-                                       np.empty(obst_point.shape[0] + MAX_NEIGHBORS, np.int64),
-                                       np.empty(obst_point.shape[0] + MAX_NEIGHBORS, np.float32))
-    radius = np.full(n, RADIUS)
+    size = obst_point.shape[0] + max_neighbors
+    work_lines, work_idx, work_dist = np.empty((2 * size, 4), np.float32), np.empty(size, np.int64), np.empty(
+        size, np.float32)
+    radius = np.full(n, agent_radius)
     vel = np.zeros((n, 2))
     new = np.zeros((n, 2))
     calls = 0
@@ -52,21 +54,22 @@ def _run_colson(starts, goals, obst_point, obst_dir, obst_next, obst_prev, obst_
                     gx, gy = gx / norm, gy / norm
                 new[i, 0], new[i, 1] = orca_velocity(
                     i, pos, vel, radius, n, gx, gy, 1.0, obst_point, obst_dir, obst_next, obst_prev, obst_convex,
-                    obst_tree, NEIGHBOR_DIST, MAX_NEIGHBORS, HORIZON, HORIZON_OBST, DT, work_lines, work_idx,
+                    obst_tree, neighbor_dist, max_neighbors, horizon, horizon_obst, dt, work_lines, work_idx,
                     work_dist)
                 calls += 1
             for i in range(n):
                 vel[i, 0], vel[i, 1] = new[i, 0], new[i, 1]
-                pos[i, 0] += new[i, 0] * DT
-                pos[i, 1] += new[i, 1] * DT
+                pos[i, 0] += new[i, 0] * dt
+                pos[i, 1] += new[i, 1] * dt
     return calls
 
 
 def run_colson(starts, goals, obstacles) -> float:
-    args = (obstacles.point, obstacles.direction, obstacles.next, obstacles.prev, obstacles.convex, obstacles.tree)
+    args = (obstacles.point, obstacles.direction, obstacles.next, obstacles.prev, obstacles.convex, obstacles.tree,
+            DT, NEIGHBOR_DIST, MAX_NEIGHBORS, HORIZON, HORIZON_OBST, RADIUS)
     _run_colson(starts[:1], goals[:1], *args)
     best = np.inf
-    for _ in range(3):
+    for _ in range(5):
         t0 = time.perf_counter()
         calls = _run_colson(starts, goals, *args)
         best = min(best, time.perf_counter() - t0)

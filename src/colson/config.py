@@ -136,7 +136,7 @@ def from_dict(data: dict, cls, where: str = ""):
 
 def to_yaml(obj) -> str:
     """Dataclass -> YAML text with every field, in declaration order."""
-    return yaml.safe_dump(to_dict(obj), sort_keys=False, default_flow_style=None)
+    return yaml.safe_dump(to_dict(obj), sort_keys=False, default_flow_style=False)
 
 
 def from_yaml(source: str | Path, cls):
@@ -232,12 +232,23 @@ class TrainConfig:
             raise ValueError(f"val_episodes must be <= 100 (the val split's size); got {self.val_episodes}")
 
 
+CPU_BUDGET = {
+    "num_envs": 128,
+    "qsm.batch_size": 128,
+    "qsm.target_sampling_steps": 10,
+}
+"""Where the shipped configs leave the paper / QSM-code defaults so that 100k episodes fit in under 3 hours on
+the 2-core CPU: a 128-batch instead of 256 (about 40 vs 70 ms per update) and a 10-step respaced chain for the
+critic target's bootstrap action only (acting, validation and evaluation keep T = 100). 128 envs share one
+batched chain while collecting. Numbers in benchmarks/train_throughput.py."""
+
+
 def preset(algo: str) -> TrainConfig:
     """The shipped configuration of `algo` (qsm or qsm-a); configs/<algo>.yaml is its dump."""
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
-    cfg = TrainConfig(algo=algo)
-    if algo == "qsm":
+    cfg = replace(TrainConfig(algo=algo), **CPU_BUDGET)
+    if algo == "qsm":  # fixed alpha = 400
         cfg = replace(cfg, **{"qsm.alpha_start": cfg.qsm.alpha_end})
     return cfg
 

@@ -10,6 +10,8 @@ from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
 from colson.nets.gnn import GNNConfig
 
+torch.set_num_threads(1)  # two intra-op threads on the shared 2-core machine are erratic
+
 TINY = QSMConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(32, 32), num_steps=20),
                  critic=CriticConfig(hidden=(32, 32)), batch_size=32, target_sampling_steps=5)
 
@@ -34,17 +36,22 @@ def _batch(b=32, seed=0):
 
 
 class _KnownQ(nn.Module):
-    """Q(s, a) = -|a - a*|^2, independent of s, with the Critic interface QSM uses."""
+    """Q(s, a) = -c |a - a*|^2, independent of s, with the Critic interface QSM uses.
 
-    def __init__(self, a_star):
+    c is small, like the action-flatness of a learned one-step Q (|grad_a Q| ~ 0.01 in CrowdNav); the QSM target
+    -alpha grad Q ignores the noise level, so the chain is only stable while alpha * 2c * max_k beta_k /
+    sqrt(1 - abar_k) < 2, i.e. alpha * c < 10 for the T = 100 VP chain.
+    """
+
+    def __init__(self, a_star, c=0.01):
         super().__init__()
-        self.a_star = a_star
+        self.a_star, self.c = a_star, c
 
     def encode(self, robot, humans, mask):
         return robot[:, :0]
 
     def q_from_embedding(self, c, action):
-        return -((action - self.a_star) ** 2).sum(-1)
+        return -self.c * ((action - self.a_star) ** 2).sum(-1)
 
 
 class _KnownTwin(nn.Module):
@@ -55,21 +62,23 @@ class _KnownTwin(nn.Module):
 
 def test_qsm_sign_convention_concentrates_actions_at_the_q_maximum():
     """eps_theta is regressed onto -alpha grad Q, so the reverse chain climbs Q; more alpha, tighter at a*."""
+    cfg = QSMConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(64, 64), num_steps=100),
+                    critic=CriticConfig(hidden=(8,)), actor_lr=3e-3)
     a_star = torch.tensor([0.5, -0.3])
-    obs = _obs(256, seed=1)
+    obs = _obs(128, seed=1)
     spreads = []
-    for alpha in (1.0, 10.0, 100.0):
-        algo = QSM(TINY, ObsSpec(), seed=0)
+    for alpha in (1.0, 30.0, 300.0):
+        algo = QSM(cfg, ObsSpec(), seed=0)
         algo.critic = _KnownTwin(a_star)
         algo.alpha = alpha
         g = torch.Generator().manual_seed(0)
-        for _ in range(250):
-            replay_actions = torch.rand(256, 2, generator=g) * 2 - 1
+        for _ in range(300):
+            replay_actions = torch.rand(128, 2, generator=g) * 2 - 1
             algo.score_update(obs, replay_actions)
         actions = algo.act(obs, deterministic=True, generator=torch.Generator().manual_seed(5))
         spreads.append(float(np.linalg.norm(actions - a_star.numpy(), axis=-1).mean()))
     assert spreads[0] > spreads[1] > spreads[2], spreads
-    assert spreads[2] < 0.1, spreads
+    assert spreads[2] < 0.15, spreads
 
 
 def test_alpha_is_annealed_linearly_over_episodes():

@@ -55,11 +55,13 @@ def clearance(p, polys):
 
 def free_points(rng, count, extent, polys, margin):
     pts = []
-    while len(pts) < count:
+    for _ in range(100_000):
+        if len(pts) == count:
+            return np.array(pts)
         p = rng.uniform(-extent, extent, 2)
         if clearance(p, polys) > margin and all(np.linalg.norm(p - q) > 2 * margin for q in pts):
             pts.append(p)
-    return np.array(pts)
+    raise RuntimeError(f"could not place {count} points")
 
 
 def f32(x):
@@ -240,15 +242,42 @@ def test_scenes_with_obstacles_match_rvo2(seed):
 def test_dense_crowd_in_corridor_matches_rvo2():
     # Obstacle half-planes stay hard inside LP3.
     polys = [rect(-4, 1, 4, 1.5), rect(-4, -1.5, 4, -1), np.array([[0.0, 0.3], [0.0, -0.3]])]
-    rng = np.random.default_rng(5)
-    n = 20
-    pos = np.concatenate([free_points(rng, n // 2, 1.0, polys, 0.3) + [-2.5, 0],
-                          free_points(rng, n // 2, 1.0, polys, 0.3) + [2.5, 0]])
-    pos[:, 1] = np.clip(pos[:, 1], -0.7, 0.7)
+    left = np.stack(np.meshgrid(np.linspace(-3.5, -1.5, 5), [-0.5, 0.5]), -1).reshape(-1, 2)
+    pos = np.concatenate([left, left * [-1, 1] + [0.0, 0.05]])
     goal = pos * [-1, 1]
+    n = len(pos)
     err_pos, err_vel, seen = run_side_by_side(pos, goal, np.full(n, 0.2), np.ones(n), polys)
     assert err_pos <= ATOL and err_vel <= ATOL
     assert seen["obstacle_lines"] and seen["lp3"]
+
+
+@pytest.mark.parametrize("shape", [(3, 3), (5, 2), (10, 1)])
+def test_overlapping_lattice_matches_rvo2(shape):
+    # Agents on a lattice, closer than their radii: exactly parallel half-planes (the epsilon branches
+    # of linearProgram1/3) and the overlap (1/dt) branch. At most 10 agents: RVO2's agent kd-tree is
+    # then a single leaf, so equal distances are ranked by index on both sides.
+    grid = np.stack(np.meshgrid(np.arange(shape[0]) * 0.5, np.arange(shape[1]) * 0.5), -1).reshape(-1, 2)
+    n = len(grid)
+    goal = np.tile([[3.0, 1.0]], (n, 1))
+    err_pos, err_vel, seen = run_side_by_side(grid, goal, np.full(n, 0.3), np.ones(n), maxn=6)
+    assert err_pos <= ATOL and err_vel <= ATOL
+    assert seen["lp3"]
+
+
+def test_agents_touching_walls_match_rvo2():
+    # Agents start overlapping edges and vertices (clearance below their radius, centres outside).
+    rng = np.random.default_rng(11)
+    polys = random_walls(rng, 6, 3.0) + [L_SHAPE, rect(-3, -3, -2, -2.5)]
+    pts = []
+    while len(pts) < 14:
+        p = rng.uniform(-3.5, 3.5, 2)
+        if 0.03 < clearance(p, polys) < 0.27 and all(np.linalg.norm(p - q) > 0.6 for q in pts):
+            pts.append(p)
+    pos = np.array(pts)
+    goal = pos + rng.normal(0.0, 2.0, pos.shape)
+    err_pos, err_vel, seen = run_side_by_side(pos, goal, np.full(len(pos), 0.3), np.ones(len(pos)), polys)
+    assert err_pos <= ATOL and err_vel <= ATOL
+    assert seen["obstacle_lines"]
 
 
 def test_crowdnav_configuration_matches_rvo2():

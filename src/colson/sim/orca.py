@@ -103,40 +103,37 @@ def build_obstacles(polygons: Sequence[np.ndarray]) -> ObstacleArrays:
 
     tree: list[list[int]] = []
 
-    def side_counts(i_obs, items):
-        # Returns (left, right) sizes of splitting `items` by the edge of i_obs, stopping early once
-        # the split cannot beat `best` (the early stop never changes the choice).
+    def side(i_obs: int, j_obs: int):
+        # Which side of edge i's line edge j lies on: 1 left, -1 right, 0 straddling (RVO_EPSILON slack),
+        # plus the signed test of j's first vertex, which decides where the cut halves go.
         p1, p2 = point[i_obs], point[nxt[i_obs]]
-        return [(_left_of32(p1, p2, point[j]), _left_of32(p1, p2, point[nxt[j]])) for j in items]
+        s1, s2 = _left_of32(p1, p2, point[j_obs]), _left_of32(p1, p2, point[nxt[j_obs]])
+        if s1 >= -_EPS and s2 >= -_EPS:
+            return 1, s1
+        if s1 <= _EPS and s2 <= _EPS:
+            return -1, s1
+        return 0, s1
 
     def build(items: list[int], parent: int) -> int:
+        # One node per edge; the split edge minimises (larger side, smaller side), first one on ties.
         if not items:
             return -1
         node = len(tree)
         tree.append([-1, -1, -1, parent])
-        size = len(items)
-        best, min_left, min_right = 0, size, size
+        best, best_key = 0, (len(items), len(items))
         for i, oi in enumerate(items):
-            p1, p2 = point[oi], point[nxt[oi]]
             n_left = n_right = 0
             for j, oj in enumerate(items):
                 if i == j:
                     continue
-                s1 = _left_of32(p1, p2, point[oj])
-                s2 = _left_of32(p1, p2, point[nxt[oj]])
-                if s1 >= -_EPS and s2 >= -_EPS:
-                    n_left += 1
-                elif s1 <= _EPS and s2 <= _EPS:
-                    n_right += 1
-                else:
-                    n_left += 1
-                    n_right += 1
-                if (max(n_left, n_right), min(n_left, n_right)) >= (max(min_left, min_right),
-                                                                    min(min_left, min_right)):
-                    break
-            if (max(n_left, n_right), min(n_left, n_right)) < (max(min_left, min_right),
-                                                               min(min_left, min_right)):
-                best, min_left, min_right = i, n_left, n_right
+                where, _ = side(oi, oj)
+                n_left += where >= 0
+                n_right += where <= 0
+                if (max(n_left, n_right), min(n_left, n_right)) >= best_key:
+                    break  # cannot win any more
+            key = (max(n_left, n_right), min(n_left, n_right))
+            if key < best_key:
+                best, best_key = i, key
 
         oi = items[best]
         p1, p2 = point[oi], point[nxt[oi]]
@@ -145,20 +142,19 @@ def build_obstacles(polygons: Sequence[np.ndarray]) -> ObstacleArrays:
         for j, oj in enumerate(items):
             if j == best:
                 continue
-            oj2 = nxt[oj]
-            q1, q2 = point[oj], point[oj2]
-            s1 = _left_of32(p1, p2, q1)
-            s2 = _left_of32(p1, p2, q2)
-            if s1 >= -_EPS and s2 >= -_EPS:
+            where, s1 = side(oi, oj)
+            if where == 1:
                 left.append(oj)
-            elif s1 <= _EPS and s2 <= _EPS:
+            elif where == -1:
                 right.append(oj)
             else:
-                # Cut edge oj -> oj2 where it crosses the line through p1 -> p2.
+                # Cut edge oj -> oj2 where it crosses the line p1 -> p2; the new vertex takes the second
+                # half and keeps the edge's direction.
+                oj2 = nxt[oj]
+                q1, q2 = point[oj], point[oj2]
                 ex, ey = p2[0] - p1[0], p2[1] - p1[1]
-                num = ex * (q1[1] - p1[1]) - ey * (q1[0] - p1[0])
-                den = ex * (q1[1] - q2[1]) - ey * (q1[0] - q2[0])
-                t = num / den
+                t = ((ex * (q1[1] - p1[1]) - ey * (q1[0] - p1[0]))
+                     / (ex * (q1[1] - q2[1]) - ey * (q1[0] - q2[0])))
                 new = len(point)
                 point.append((q1[0] + t * (q2[0] - q1[0]), q1[1] + t * (q2[1] - q1[1])))
                 direction.append(direction[oj])
@@ -205,7 +201,11 @@ def orca_work(num_obstacles: int, max_neighbors: int) -> tuple[np.ndarray, np.nd
     return (np.empty((2 * size, 4), np.float32), np.empty(size, np.int64), np.empty(size, np.float32))
 
 
-# ---- linear programs (half-plane k: point lines[k, 0:2], direction lines[k, 2:4], feasible on its left)
+# The helpers below are inlined into orca_velocity (inline="always"): passing arrays to a compiled call
+# makes numba emit atomic reference-count updates that cost about half of a 6-agent call.
+#
+# Linear programs. Half-plane k has point lines[k, 0:2] and direction lines[k, 2:4]; its feasible side
+# is on the left of the direction.
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -273,7 +273,7 @@ def _lp2(lines, base, count, radius, opt_x, opt_y, direction_opt):
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _lp3(lines, count, num_obst, begin, radius, res_x, res_y):
     # Infeasible program: minimise the largest violation of the agent lines, obstacle lines kept hard.
-    # Projected lines go to rows count.. of `lines` (the buffer holds 2 * capacity rows).
+    # The projected lines live in the second half of the buffer, which holds 2 * capacity rows.
     proj = lines.shape[0] // 2
     distance = _ZERO
     for i in range(begin, count):
@@ -306,9 +306,6 @@ def _lp3(lines, count, num_obst, begin, radius, res_x, res_y):
                 res_x, res_y = new_x, new_y
             distance = dx * (py - res_y) - dy * (px - res_x)
     return res_x, res_y
-
-
-# ---- neighbour search
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -385,9 +382,6 @@ def _agent_neighbors(i, pos, n, px, py, range_sq, max_neighbors, idx, dist, base
             if count == max_neighbors:
                 range_sq = dist[base + count - 1]
     return count
-
-
-# ---- ORCA half-planes
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -638,9 +632,7 @@ def orca_velocity(i, pos, vel, radius, n, pref_vel_x, pref_vel_y, max_speed, obs
     th_obst = _F32(time_horizon_obst)
     n_obst = obst_point.shape[0]
 
-    # Obstacle candidates in work_idx[:n_obst], agent neighbours in work_idx[n_obst:]. The body stays
-    # branch-free (the helpers accept empty inputs) so that numba's reference-count pruning removes
-    # every array incref/decref, which otherwise cost more than the arithmetic.
+    # Obstacle candidates in work_idx[:n_obst], agent neighbours in work_idx[n_obst:].
     reach = th_obst * speed + r
     nd = _F32(neighbor_dist)
     num_on = _obstacle_neighbors(px, py, reach * reach, obst_point, obst_next, obst_tree, work_idx, work_dist)

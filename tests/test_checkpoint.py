@@ -1,0 +1,90 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from colson import checkpoint as ckpt
+from colson.algos.common import ObsSpec, action_to_velocity, obs_to_tensors
+from colson.algos.qsm import QSM, QSMConfig
+from colson.config import TrainConfig, replace
+from colson.nets.critic import CriticConfig
+from colson.nets.denoiser import DenoiserConfig
+from colson.nets.gnn import GNNConfig
+from colson.policy import DiffusionPolicy, load_policy
+from colson.sim.state import Observation
+from colson.training import save_policy
+
+torch.set_num_threads(1)
+
+CFG = replace(TrainConfig(), qsm=QSMConfig(gnn=GNNConfig(hidden=16, embed=8),
+                                           denoiser=DenoiserConfig(hidden=(32, 32), num_steps=10),
+                                           critic=CriticConfig(hidden=(16,)), target_sampling_steps=3))
+
+
+def _obs(b=6, n=4, seed=0):
+    rng = np.random.default_rng(seed)
+    return Observation(robot=rng.normal(size=(b, 5)).astype(np.float32),
+                       humans=rng.normal(size=(b, n, 4)).astype(np.float32), mask=np.ones((b, n), bool),
+                       robot_pos=np.zeros((b, 2)), wall_point=np.full((b, 2), np.nan),
+                       target_prev_pos=np.full((b, 2), np.nan))
+
+
+def test_policy_round_trip_gives_identical_actions_under_the_same_seed(tmp_path):
+    algo = QSM(CFG.qsm, ObsSpec(), seed=3)
+    path = save_policy(tmp_path / "p.safetensors", algo, CFG, {"episodes": 0})
+    p1 = DiffusionPolicy.from_checkpoint(path, seed=11)
+    p2 = load_policy(path, seed=11)
+    obs = _obs()
+    v1, v2 = p1.act(obs), p2.act(obs)
+    np.testing.assert_array_equal(v1, v2)
+    assert v1.shape == (6, 2) and np.all(np.linalg.norm(v1, axis=1) <= 1.0 + 1e-9)
+    # the same numbers the learner draws with that generator
+    a = algo.act(obs_to_tensors(obs), deterministic=True, generator=torch.Generator().manual_seed(11))
+    np.testing.assert_allclose(v1, action_to_velocity(a, 1.0), atol=1e-6)
+    p1.reseed(11)
+    np.testing.assert_array_equal(p1.act(obs), v1)
+    vx, vy = p1.act_one((0, -4, 0, 0, 0, 4, np.pi / 2), [[1, 0, 0, 0], [-1, 1, 0.5, 0]])
+    assert np.hypot(vx, vy) <= 1.0 + 1e-9
+
+
+def test_training_state_round_trip_continues_identically(tmp_path):
+    a = QSM(CFG.qsm, ObsSpec(), seed=0)
+    obs = obs_to_tensors(_obs())
+    a.act(obs)
+    path = ckpt.save(tmp_path / "t.safetensors", {"algo": a.state_dict()}, {"config": {}})
+    state, meta, _ = ckpt.load(path)
+    b = QSM(CFG.qsm, ObsSpec(), seed=99)
+    b.load_state_dict(state["algo"])
+    np.testing.assert_array_equal(a.act(obs), b.act(obs))
+    assert b.actor_opt.state_dict()["param_groups"] == a.actor_opt.state_dict()["param_groups"]
+
+
+def test_wrong_shapes_give_a_clear_error(tmp_path):
+    algo = QSM(CFG.qsm, ObsSpec(), seed=0)
+    path = save_policy(tmp_path / "p.safetensors", algo, CFG, {})
+    side = json.loads((tmp_path / "p.json").read_text())
+    side["config"]["qsm"]["denoiser"]["hidden"] = [64, 64]
+    (tmp_path / "p.json").write_text(json.dumps(side))
+    with pytest.raises(ckpt.CheckpointError, match=r"do not fit the configured network .*eps_net\.in_x\.weight: "
+                                                   r"checkpoint \(32, 2\), model \(64, 2\)"):
+        DiffusionPolicy.from_checkpoint(path)
+
+
+def test_version_and_torn_files_are_detected(tmp_path):
+    path = ckpt.save(tmp_path / "x.safetensors", {"w": torch.ones(3)}, {})
+    side = json.loads((tmp_path / "x.json").read_text())
+    (tmp_path / "x.json").write_text(json.dumps({**side, "format_version": 99}))
+    with pytest.raises(ckpt.CheckpointError, match="format version 99"):
+        ckpt.load(path)
+    (tmp_path / "x.json").write_text(json.dumps(side))
+    ckpt.save(tmp_path / "y.safetensors", {"w": torch.ones(30)}, {})
+    (tmp_path / "y.safetensors").replace(path)  # tensor file from another write
+    with pytest.raises(ckpt.CheckpointError, match="does not match its sidecar"):
+        ckpt.load(path)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_unknown_policy_names_list_the_shipped_ones():
+    with pytest.raises(FileNotFoundError, match="qsm-a, qsm"):
+        load_policy("sac")

@@ -1,0 +1,118 @@
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+import colson
+from colson import training
+from colson.algos.qsm import QSMConfig
+from colson.config import TrainConfig, replace, to_yaml
+from colson.nets.critic import CriticConfig
+from colson.nets.denoiser import DenoiserConfig
+from colson.nets.gnn import GNNConfig
+from colson.policy import load_policy
+from colson.sim.state import SimParams
+
+TINY = TrainConfig(
+    sim=SimParams(time_limit=6.0), num_episodes=40, prefill_episodes=8, num_envs=4, updates_per_episode=2.0,
+    replay_capacity=5000, checkpoint_every_episodes=8, val_every_episodes=20, val_episodes=4, log_every_episodes=8,
+    qsm=QSMConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(32, 32), num_steps=10),
+                  critic=CriticConfig(hidden=(32, 32)), batch_size=32, target_sampling_steps=3,
+                  alpha_anneal_episodes=40),
+)
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref")
+    best = training.train(TINY, out, progress=False)
+    return out, best
+
+
+def test_smoke_run_writes_logs_selects_on_val_and_lowers_the_critic_loss(reference_run):
+    out, best = reference_run
+    assert best == out / "best.safetensors" and best.is_file()
+    rows = _rows(out / "progress.csv")
+    assert int(rows[-1]["episodes"]) >= TINY.num_episodes
+    assert float(rows[-1]["alpha"]) == pytest.approx(400.0)
+    losses = [float(r["critic_loss"]) for r in rows if r["critic_loss"] != "nan"]
+    assert np.all(np.isfinite(losses)) and np.mean(losses[-2:]) < losses[0]
+    val = _rows(out / "val.csv")
+    assert len(val) == 2 and {r["best"] for r in val} <= {"0", "1"}
+    meta = json.loads((out / "best.json").read_text())
+    assert meta["kind"] == "policy" and 0.0 <= meta["val"]["val_success"] <= 1.0
+    assert load_policy(best).act_one((0, -4, 0, 0, 0, 4, 1.57), [[0.0, 0.0, 0.0, 0.0]])
+    assert list((out / "tb").iterdir())  # TensorBoard events
+
+
+def _assert_same_final_state(a: Path, b: Path):
+    ta, tb = load_file(a / "last.safetensors"), load_file(b / "last.safetensors")
+    assert ta.keys() == tb.keys()
+    for k in ta:
+        torch.testing.assert_close(ta[k], tb[k], rtol=0, atol=0, equal_nan=True, msg=k)
+    ma, mb = (json.loads((p / "last.json").read_text()) for p in (a, b))
+    for k in ("episodes", "env_steps", "updates", "best_key"):
+        assert ma["loop"][k] == mb["loop"][k], k
+
+
+def _start(out: Path) -> subprocess.Popen:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "tiny.yaml").write_text(to_yaml(TINY))
+    src = str(Path(colson.__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    code = ("import sys; from pathlib import Path; from colson import training; from colson.config import "
+            "from_yaml, TrainConfig; out = Path(sys.argv[1]); "
+            "training.train(from_yaml(out / 'tiny.yaml', TrainConfig), out / 'run', progress=False)")
+    return subprocess.Popen([sys.executable, "-c", code, str(out)], env=env)
+
+
+def _wait_for_checkpoint(proc, run: Path, timeout=60.0):
+    side = run / "last.json"
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if side.is_file():
+            try:
+                return json.loads(side.read_text())
+            except json.JSONDecodeError:
+                pass
+        if proc.poll() is not None:
+            break
+        time.sleep(0.01)
+    raise AssertionError("no checkpoint appeared")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_resume_after_a_kill_continues_the_same_run(reference_run, tmp_path, sig):
+    proc = _start(tmp_path)
+    run = tmp_path / "run"
+    _wait_for_checkpoint(proc, run)
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    meta = json.loads((run / "last.json").read_text())
+    assert meta["loop"]["episodes"] < TINY.num_episodes, "the run finished before it could be interrupted"
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 0  # checkpointed and returned
+    training.train(training.load_run_config(run), run, resume=True, progress=False)
+    _assert_same_final_state(reference_run[0], run)
+    rows = _rows(run / "progress.csv")
+    episodes = [int(r["episodes"]) for r in rows]
+    assert episodes == sorted(set(episodes))  # rows after the checkpoint were replaced, not duplicated
+
+
+def test_refuses_to_overwrite_a_run(reference_run):
+    with pytest.raises(FileExistsError):
+        training.train(TINY, reference_run[0], progress=False)
