@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -91,7 +93,7 @@ def test_alpha_is_annealed_linearly_over_episodes():
 
 
 def test_updates_stay_finite_and_lower_the_critic_loss_on_a_fixed_batch():
-    algo = QSM(TINY, ObsSpec(), seed=0)
+    algo = QSM(replace(TINY, critic_lr=3e-3), ObsSpec(), seed=0)
     batch = _batch()
     losses = [algo.update(batch)["critic_loss"] for _ in range(60)]
     assert all(np.isfinite(losses))

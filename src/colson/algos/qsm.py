@@ -227,8 +227,9 @@ class QSM:
         self.actor.load_state_dict(state["actor"])
         self.critic.load_state_dict(state["critic"])
         self.critic_targ.load_state_dict(state["critic_targ"])
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
+        # Optimisers keep the given moment tensors rather than copying them; copy so two learners never alias.
+        self.actor_opt.load_state_dict(copy.deepcopy(state["actor_opt"]))
+        self.critic_opt.load_state_dict(copy.deepcopy(state["critic_opt"]))
         self.generator.set_state(state["generator"])
         self.alpha = float(state["alpha"])
         self.num_updates = int(state["num_updates"])

@@ -138,7 +138,21 @@ class NoiseNet(nn.Module):
         h = self.in_x(x) + self.time_table(k) + self.in_c(cond)  # (B, H0)
         return self._trunk(h)
 
-    def bind(self, cond: torch.Tensor, schedule: Schedule):
+    def cached_time_table(self, schedule: Schedule) -> torch.Tensor:
+        """`time_table(schedule.timesteps)`, reused while the weights and the schedule are unchanged.
+
+        Keyed on the parameters' in-place version counters (every optimiser step bumps them) and on the grad mode,
+        so a table is never reused across a weight update or leaked into autograd.
+        """
+        params = (*self.time_mlp.parameters(), *self.in_t.parameters())
+        key = (id(schedule), tuple(p._version for p in params), torch.is_inference_mode_enabled(),
+               torch.is_grad_enabled())
+        if getattr(self, "_table_key", None) != key:
+            self._table = self.time_table(schedule.timesteps)  # (K, H0)
+            self._table_key = key
+        return self._table
+
+    def bind(self, cond: torch.Tensor, schedule: Schedule) -> "BoundNoiseNet":
         """Cache the condition and time parts of the first layer for one sampling call.
 
         Args:
@@ -148,20 +162,41 @@ class NoiseNet(nn.Module):
         Returns:
             eps_fn(x (B, A), j) -> (B, A) for `colson.nets.schedule.sample`, j the chain position.
         """
-        bias = self.time_table(schedule.timesteps).unsqueeze(1) + self.in_c(cond).unsqueeze(0)  # (K, B, H0)
-        rows = bias.unbind(0)
-        w_x = self.in_x.weight.t()  # (A, H0)
-        # addmm on pre-transposed weights: at B = 1 every op's dispatch cost counts (see the benchmark).
-        hidden = [(layer.bias, layer.weight.t()) for layer in self.hidden]
-        b_out, w_out = self.out.bias, self.out.weight.t()
+        return BoundNoiseNet(self, cond, schedule)
 
-        def eps_fn(x: torch.Tensor, j: int) -> torch.Tensor:
-            h = mish(torch.addmm(rows[j], x, w_x))
-            for b, w in hidden:
-                h = mish(torch.addmm(b, h, w))
-            return torch.addmm(b_out, h, w_out)
 
-        return eps_fn
+class BoundNoiseNet:
+    """eps_theta with the per-action and per-step parts of the first layer precomputed.
+
+    Besides eps (`__call__`), it offers the sampler a fused step clip(fast_x x + fast_eps eps + z, -1, 1) in
+    which the output layer, the schedule coefficients and the noise share one addmm; `offsets` (K, 1, A) is
+    fast_eps * output bias, which the sampler adds to its noise rows once. At B = 1 each op's dispatch cost is
+    comparable to its arithmetic, so this saves about one op in eight per step (benchmarks/train_throughput.py).
+    """
+
+    def __init__(self, net: NoiseNet, cond: torch.Tensor, schedule: Schedule):
+        table = net.cached_time_table(schedule)
+        bias = table.unsqueeze(1) + net.in_c(cond).unsqueeze(0)  # (K, B, H0)
+        self.rows = bias.unbind(0)
+        self.w_x = net.in_x.weight.t()  # (A, H0)
+        self.hidden = [(layer.bias, layer.weight.t()) for layer in net.hidden]
+        self.b_out, self.w_out = net.out.bias, net.out.weight.t()
+        self.fast_x, self.fast_eps = schedule.fast_x.tolist(), schedule.fast_eps.tolist()
+        self.offsets = (schedule.fast_eps.view(-1, 1, 1) * self.b_out.detach()).to(bias.dtype)  # (K, 1, A)
+
+    def _features(self, x: torch.Tensor, j: int) -> torch.Tensor:
+        h = mish(torch.addmm(self.rows[j], x, self.w_x))
+        for b, w in self.hidden:
+            h = mish(torch.addmm(b, h, w))
+        return h
+
+    def __call__(self, x: torch.Tensor, j: int) -> torch.Tensor:
+        return torch.addmm(self.b_out, self._features(x, j), self.w_out)
+
+    def fused_step(self, x: torch.Tensor, j: int, z: torch.Tensor) -> torch.Tensor:
+        """clip(fast_x x + fast_eps eps(x) + z, -1, 1), with z already holding offsets[j]."""
+        base = torch.add(z, x, alpha=self.fast_x[j])
+        return torch.addmm(base, self._features(x, j), self.w_out, alpha=self.fast_eps[j]).clamp_(-1.0, 1.0)
 
 
 class DiffusionActor(nn.Module):

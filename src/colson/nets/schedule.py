@@ -157,6 +157,12 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
     if not guidance and not return_x0_hats:
         # Fast path, (S1)+(S3)+(S4) folded: x <- clip(fast_x x + fast_eps eps + sigma z). Coefficients as Python
         # floats and the noise as a list of rows: per-step tensor indexing costs as much as a small matmul here.
+        fused = getattr(eps_fn, "fused_step", None)
+        if fused is not None:  # the network folds the update into its output layer (see BoundNoiseNet)
+            scaled = scaled + eps_fn.offsets[steps]
+            for z, j in zip(scaled.unbind(0), steps.tolist()):
+                x = fused(x, j, z)
+            return x
         fast_x, fast_eps = schedule.fast_x.tolist(), schedule.fast_eps.tolist()
         for z, j in zip(scaled.unbind(0), steps.tolist()):
             eps = eps_fn(x, j)

@@ -2,8 +2,9 @@
 
 Every case is generated from numpy's legacy MT19937 stream seeded with `SPLIT_SEED_BASE[split] + case`, and the
 draws are consumed in CrowdNav's order (per attempt: angle, noise_x, noise_y), rejected attempts included, so
-test case i here is test case i of the paper. The uniform stream is drawn in blocks and the rejection loop runs
-compiled: `RandomState(seed).random_sample(k)` yields the same doubles as k successive `np.random.random()` calls.
+test case i here is test case i of the paper. The rejection loops run compiled and draw from numba's own
+MT19937, which `np.random.seed(seed)` inside a kernel initialises exactly as numpy's legacy seeding, so its
+`np.random.random()` sequence equals CrowdNav's (tests/sim/test_scenarios.py checks it against numpy).
 """
 
 from __future__ import annotations
@@ -40,23 +41,20 @@ def case_seed(split: str, case: int) -> int:
 
 
 @njit(cache=True)
-def _circle_crossing(u, n, radius, v_pref, min_dist, robot_pos, robot_goal, max_attempts, out_pos, out_goal):
-    """Rejection-sample n circle-crossing pedestrians from the uniform stream u; returns draws used or -1.
+def _circle_crossing(seed, n, radius, v_pref, min_dist, robot_pos, robot_goal, max_attempts, out_pos, out_goal):
+    """Rejection-sample n circle-crossing pedestrians from the legacy stream of `seed`.
 
     After every `max_attempts` rejections of one pedestrian the spacing shrinks by 10%, so dense crowds
     terminate; below that count the rule is CrowdNav's exactly.
     """
-    k = 0
+    np.random.seed(seed)
     for i in range(n):
         spacing = min_dist
         rejected = 0
         while True:
-            if k + 3 > u.shape[0]:
-                return -1
-            angle = u[k] * math.pi * 2.0
-            nx = (u[k + 1] - 0.5) * v_pref
-            ny = (u[k + 2] - 0.5) * v_pref
-            k += 3
+            angle = np.random.random() * math.pi * 2.0
+            nx = (np.random.random() - 0.5) * v_pref
+            ny = (np.random.random() - 0.5) * v_pref
             px = radius * math.cos(angle) + nx
             py = radius * math.sin(angle) + ny
             ok = True
@@ -79,27 +77,20 @@ def _circle_crossing(u, n, radius, v_pref, min_dist, robot_pos, robot_goal, max_
         out_pos[i, 1] = py
         out_goal[i, 0] = -px
         out_goal[i, 1] = -py
-    return k
 
 
 @njit(cache=True)
-def _square_crossing(u, n, width, min_dist, robot_pos, robot_goal, max_attempts, out_pos, out_goal):
+def _square_crossing(seed, n, width, min_dist, robot_pos, robot_goal, max_attempts, out_pos, out_goal):
     """CrowdNav's square crossing: start on one half, goal on the other; starts vs positions, goals vs goals."""
-    k = 0
+    np.random.seed(seed)
     for i in range(n):
-        if k + 1 > u.shape[0]:
-            return -1
-        sign = -1.0 if u[k] > 0.5 else 1.0
-        k += 1
+        sign = -1.0 if np.random.random() > 0.5 else 1.0
         for phase in range(2):
             spacing = min_dist
             rejected = 0
             while True:
-                if k + 2 > u.shape[0]:
-                    return -1
-                x = u[k] * width * 0.5 * (sign if phase == 0 else -sign)
-                y = (u[k + 1] - 0.5) * width
-                k += 2
+                x = np.random.random() * width * 0.5 * (sign if phase == 0 else -sign)
+                y = (np.random.random() - 0.5) * width
                 ok = True
                 for j in range(-1, i):
                     if phase == 0:
@@ -122,7 +113,6 @@ def _square_crossing(u, n, width, min_dist, robot_pos, robot_goal, max_attempts,
             else:
                 out_goal[i, 0] = x
                 out_goal[i, 1] = y
-    return k
 
 
 def corridor_walls(params: SimParams) -> Walls:
@@ -145,19 +135,9 @@ def _legacy(seed: int) -> np.random.RandomState:
     return _RNG
 
 
-_BLOCK_HINT: dict[tuple, int] = {}  # draws that sufficed before, per (sampler, size): dense crowds reject a lot
-
-
-def _draw(rs: np.random.RandomState, block: int, fill, *args) -> int:
-    """Run a rejection sampler on rs's uniform stream, extending the stream until it suffices."""
-    key = (fill.__name__, args[0])
-    u = rs.random_sample(max(block, _BLOCK_HINT.get(key, 0)))
-    while True:
-        used = fill(u, *args)
-        if used >= 0:
-            _BLOCK_HINT[key] = max(_BLOCK_HINT.get(key, 0), int(used * 1.5))
-            return used
-        u = np.concatenate([u, rs.random_sample(u.shape[0])])
+def _legacy(seed: int) -> np.random.RandomState:
+    _RNG.seed(seed)
+    return _RNG
 
 
 def generate(params: SimParams, split: str, case: int) -> Episode:
@@ -171,18 +151,16 @@ def generate(params: SimParams, split: str, case: int) -> Episode:
     goal = np.zeros((n, 2))
     spacing = params.human_radius + params.robot_radius + params.discomfort_dist
     target = -1
-    rs = _legacy(seed)
-    block = 12 * n + 16
     if params.scenario == "circle_crossing":
-        _draw(rs, block, _circle_crossing, n, r, params.human_v_pref, spacing, robot_pos, robot_goal,
-              params.max_spawn_attempts, pos, goal)
+        _circle_crossing(seed, n, r, params.human_v_pref, spacing, robot_pos, robot_goal, params.max_spawn_attempts,
+                         pos, goal)
     elif params.scenario == "square_crossing":
-        _draw(rs, block, _square_crossing, n, params.square_width, spacing, robot_pos, robot_goal,
-              params.max_spawn_attempts, pos, goal)
+        _square_crossing(seed, n, params.square_width, spacing, robot_pos, robot_goal, params.max_spawn_attempts,
+                         pos, goal)
     elif params.scenario == "corridor":
-        _corridor(rs, params, pos, goal)
+        _corridor(_legacy(seed), params, pos, goal)
     elif params.scenario == "companion":
-        target = _companion(rs, params, robot_pos, robot_goal, spacing, pos, goal)
+        target = _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal)
     return Episode(robot_pos, robot_goal, pos, goal, target)
 
 
@@ -201,16 +179,20 @@ def _corridor(rs: np.random.RandomState, params: SimParams, pos: np.ndarray, goa
         goal[i] = (rs.uniform(-lane, lane), -params.circle_radius - 1.0)
 
 
-def _companion(rs, params, robot_pos, robot_goal, spacing, pos, goal) -> int:
-    """Pedestrian 0 is the target: it starts just ahead of the robot and walks broadly along its route."""
+def _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal) -> int:
+    """Pedestrian 0 is the target: it starts just ahead of the robot and walks broadly along its route.
+
+    The other pedestrians are the circle-crossing case of the same seed; the target draws from a second stream.
+    """
+    rs = _legacy((seed + 2**31) % 2**32)
     r = params.circle_radius
     pos[0] = (rs.uniform(-0.8, 0.8), -r + rs.uniform(0.9, 1.3))
     goal[0] = (rs.uniform(-1.0, 1.0), r + rs.uniform(0.0, 0.5))
     others_pos = np.zeros((len(pos) - 1, 2))
     others_goal = np.zeros((len(pos) - 1, 2))
     if len(pos) > 1:
-        _draw(rs, 12 * len(pos), _circle_crossing, len(pos) - 1, r, params.human_v_pref, spacing, robot_pos,
-              robot_goal, params.max_spawn_attempts, others_pos, others_goal)
+        _circle_crossing(seed, len(pos) - 1, r, params.human_v_pref, spacing, robot_pos, robot_goal,
+                         params.max_spawn_attempts, others_pos, others_goal)
         pos[1:] = others_pos
         goal[1:] = others_goal
     return 0
