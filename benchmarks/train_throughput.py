@@ -17,7 +17,6 @@ Fixed seeds; warm-up excluded; the machine is shared, so the load average is pri
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 import time
@@ -28,7 +27,7 @@ import torch
 from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, obs_to_tensors, transition_columns,
                                  velocity_to_action)
 from colson.algos.qsm import QSM
-from colson.config import preset, replace
+from colson.config import preset
 from colson.nets.denoiser import DenoiserConfig, DiffusionActor
 from colson.sim.env import BatchedCrowdEnv
 from colson.training import pin_torch_threads

@@ -15,7 +15,7 @@ from safetensors.torch import load_file
 import colson
 from colson import training
 from colson.algos.qsm import QSMConfig
-from colson.config import TrainConfig, replace, to_yaml
+from colson.config import TrainConfig, to_yaml
 from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
 from colson.nets.gnn import GNNConfig

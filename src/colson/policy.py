@@ -36,10 +36,13 @@ class DiffusionPolicy:
         seed: seeds the chain's noise; the same seed and observations give the same actions.
         name: label for reports.
         noise_scale: scale of the chain's per-step noise (1 = the trained DDPM sampler).
+        num_threads: torch intra-op threads re-applied before each `act` (None leaves them alone). The default 1
+            matters on small machines: numba's parallel simulator kernels reset the shared OpenMP count to the
+            core count, and two threads made one-robot sampling about 25x slower on the 2-core machine.
     """
 
     def __init__(self, actor: DiffusionActor, config: TrainConfig, seed: int = 0, name: str = "diffusion",
-                 noise_scale: float = 1.0):
+                 noise_scale: float = 1.0, num_threads: int | None = 1):
         self.actor = actor.eval().requires_grad_(False)
         self.config = config
         self.name = name
@@ -47,6 +50,7 @@ class DiffusionPolicy:
         self.v_pref = float(config.sim.robot_v_pref)
         self.dt = float(config.sim.dt)
         self.exploration_std = float(config.qsm.exploration_std)
+        self.num_threads = num_threads
         self.generator = torch.Generator()
         self.reseed(seed)
 
@@ -82,6 +86,8 @@ class DiffusionPolicy:
         Returns:
             (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref.
         """
+        if self.num_threads is not None and torch.get_num_threads() != self.num_threads:
+            torch.set_num_threads(self.num_threads)
         t = obs_to_tensors(obs)
         # Guided sampling differentiates through the chain, which inference tensors cannot do.
         with torch.no_grad() if guidance else torch.inference_mode():

@@ -339,4 +339,8 @@ def test_compiled_once():
     orca_velocity(0, np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.3), 2, 1.0, 0.0, 1.0, empty.point,
                   empty.direction, empty.next, empty.prev, empty.convex, empty.tree, 10.0, 10, 5.0, 5.0, 0.25,
                   *orca_work(0, 10))
-    assert len(orca_velocity.signatures) == 1
+    # njit callers that pass a constant index may add a Literal[int] variant of the same types; any other
+    # second signature would be a recompile caused by drifting argument types
+    from numba.core.types import unliteral
+
+    assert len({tuple(unliteral(t) for t in sig) for sig in orca_velocity.signatures}) == 1

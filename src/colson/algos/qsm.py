@@ -182,8 +182,8 @@ class QSM:
         # Eq. (7): Polyak averaging of the target critics.
         polyak(self.critic_targ, self.critic, cfg.tau)
         self.num_updates += 1
-        metrics.update(critic_loss=float(critic_loss.detach()), q1=float(q1.detach().mean()), target_q=float(target_q.mean()),
-                       alpha=float(self.alpha))
+        metrics.update(critic_loss=float(critic_loss.detach()), q1=float(q1.detach().mean()),
+                       target_q=float(target_q.mean()), alpha=float(self.alpha))
         return metrics
 
     def score_update(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:

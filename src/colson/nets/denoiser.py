@@ -63,8 +63,8 @@ def mish(x: torch.Tensor) -> torch.Tensor:
     """
     if x.numel() < _MISH_FORMULA_MIN_NUMEL:
         return F.mish(x)
-    # Clamped on both sides: mish(x) = x to float32 precision above 20, and below -20 the error is < 1e-7 while
-    # exp of very negative inputs would produce denormals, which cost ~100x on this CPU (measured).
+    # Clamped on both sides: mish(x) = x to float32 precision above 20, and below -20 |mish(x)| < 1e-7 anyway;
+    # the lower bound keeps exp clear of denormal results, which CPUs handle on a slow path.
     n = torch.exp(x.clamp(-20.0, 20.0))
     half_p = torch.addcmul(n, n, n, value=0.5)  # (e^2x + 2 e^x) / 2
     return x * half_p / (half_p + 1.0)

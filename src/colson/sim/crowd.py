@@ -21,6 +21,10 @@ from colson.sim.scenarios import Episode, scenario_walls
 from colson.sim.state import CrowdState, Observation, SimParams, Walls
 
 
+PARALLEL_MIN_BATCH = 32
+"""Batches at least this large step their pedestrians on all numba threads."""
+
+
 @dataclass
 class StepOut:
     """What one step returns besides the new state; every array has a leading batch axis B."""
@@ -96,11 +100,14 @@ class Crowd:
         kernels.robot_velocity(clipped, state.robot_theta, holonomic, step_vel, new_theta)
 
         new_hvel = np.empty_like(state.human_vel)
-        kernels.human_velocities(
-            state.human_pos, state.human_vel, state.human_goal, state.human_mask, state.robot_pos,
-            state.robot_vel, state.robot_goal, p.robot_visible, p.human_model == "sf", p.human_radius,
-            p.robot_radius, p.human_v_pref, *self._orca, p.dt, *self._obst, self.segments, *self._sf,
-            numba.get_num_threads(), new_hvel)
+        args = (state.human_pos, state.human_vel, state.human_goal, state.human_mask, state.robot_pos,
+                state.robot_vel, state.robot_goal, p.robot_visible, p.human_model == "sf", p.human_radius,
+                p.robot_radius, p.human_v_pref, *self._orca, p.dt, *self._obst, self.segments, *self._sf)
+        threads = numba.get_num_threads()
+        if B >= PARALLEL_MIN_BATCH and threads > 1:
+            kernels.human_velocities_parallel(*args, threads, new_hvel)
+        else:  # a parallel region costs more than it saves on a few environments
+            kernels.human_velocities(*args, new_hvel)
 
         reward = np.empty(B)
         outcome = np.empty(B, np.int8)

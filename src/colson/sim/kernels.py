@@ -117,73 +117,95 @@ def robot_velocity(actions, theta, holonomic, vel_out, theta_out):
             theta_out[b] = th
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
+def _human_velocities_rows(b0, b1, human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel,
+                           robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_v_pref,
+                     radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
+                     obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments,
+                     sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h,
+                     sf_wall_u0, sf_wall_range, out):
+    """Rows b0..b1-1 of `human_velocities`, with their own scratch buffers."""
+    N = human_pos.shape[1]
+    pos = np.empty((N + 1, 2))
+    vel = np.empty((N + 1, 2))
+    goal = np.empty((N + 1, 2))
+    rad = np.empty(N + 1)
+    idx = np.empty(N + 1, np.int64)
+    res = np.empty((N + 1, 2))
+    size = obst_point.shape[0] + max_neighbors
+    work_lines = np.empty((2 * size, 4), np.float32)
+    work_idx = np.empty(size, np.int64)
+    work_dist = np.empty(size, np.float32)
+    for b in range(b0, b1):
+        m = 0
+        for i in range(N):
+            if human_mask[b, i]:
+                pos[m, 0], pos[m, 1] = human_pos[b, i, 0], human_pos[b, i, 1]
+                vel[m, 0], vel[m, 1] = human_vel[b, i, 0], human_vel[b, i, 1]
+                goal[m, 0], goal[m, 1] = human_goal[b, i, 0], human_goal[b, i, 1]
+                rad[m] = human_radius + radius_margin
+                idx[m] = i
+                m += 1
+            else:
+                out[b, i, 0] = 0.0
+                out[b, i, 1] = 0.0
+        nh = m
+        if robot_visible:
+            pos[m, 0], pos[m, 1] = robot_pos[b, 0], robot_pos[b, 1]
+            vel[m, 0], vel[m, 1] = robot_vel[b, 0], robot_vel[b, 1]
+            goal[m, 0], goal[m, 1] = robot_goal[b, 0], robot_goal[b, 1]
+            rad[m] = robot_radius + radius_margin
+            m += 1
+        if use_sf:
+            sf_velocities(pos, vel, goal, m, segments, sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap,
+                          sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, dt, res)
+        else:
+            for k in range(nh):
+                # CrowdNav: preferred velocity toward the goal, capped at unit length (not v_pref)
+                gx = goal[k, 0] - pos[k, 0]
+                gy = goal[k, 1] - pos[k, 1]
+                sp = math.sqrt(gx * gx + gy * gy)
+                if sp > 1.0:
+                    gx /= sp
+                    gy /= sp
+                vx, vy = orca_velocity(k, pos, vel, rad, m, gx, gy, human_v_pref, obst_point, obst_dir,
+                                       obst_next, obst_prev, obst_convex, obst_tree, neighbor_dist,
+                                       max_neighbors, time_horizon, time_horizon_obst, dt, work_lines,
+                                       work_idx, work_dist)
+                res[k, 0] = vx
+                res[k, 1] = vy
+        for k in range(nh):
+            out[b, idx[k], 0] = res[k, 0]
+            out[b, idx[k], 1] = res[k, 1]
+
+
+@njit(cache=True)
 def human_velocities(human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel, robot_goal,
                      robot_visible, use_sf, human_radius, robot_radius, human_v_pref,
                      radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
                      obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments,
                      sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h,
-                     sf_wall_u0, sf_wall_range, num_chunks, out):
+                     sf_wall_u0, sf_wall_range, out):
     """New pedestrian velocities (B, N, 2) from the state at the start of the step.
 
     Agents are the pedestrians in index order, then the robot when it is visible (for ORCA the order only
     breaks ties; for social force it is the spec's summation order). The robot enters with its last velocity.
-    Environments are split into `num_chunks` contiguous chunks (one per thread), each with its own scratch.
     """
-    B, N = human_pos.shape[0], human_pos.shape[1]
+    _human_velocities_rows(0, human_pos.shape[0], human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel, robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_v_pref, radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments, sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, out)
+
+
+@njit(cache=True, parallel=True)
+def human_velocities_parallel(human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel, robot_goal,
+                              robot_visible, use_sf, human_radius, robot_radius, human_v_pref,
+                              radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
+                              obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments,
+                              sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h,
+                              sf_wall_u0, sf_wall_range, num_chunks, out):
+    """`human_velocities` over `num_chunks` contiguous chunks of environments, one per thread."""
+    B = human_pos.shape[0]
     chunks = max(1, min(B, num_chunks))
     for c in numba.prange(chunks):
-        pos = np.empty((N + 1, 2))
-        vel = np.empty((N + 1, 2))
-        goal = np.empty((N + 1, 2))
-        rad = np.empty(N + 1)
-        idx = np.empty(N + 1, np.int64)
-        res = np.empty((N + 1, 2))
-        size = obst_point.shape[0] + max_neighbors
-        work_lines = np.empty((2 * size, 4), np.float32)
-        work_idx = np.empty(size, np.int64)
-        work_dist = np.empty(size, np.float32)
-        for b in range(c * B // chunks, (c + 1) * B // chunks):
-            m = 0
-            for i in range(N):
-                if human_mask[b, i]:
-                    pos[m, 0], pos[m, 1] = human_pos[b, i, 0], human_pos[b, i, 1]
-                    vel[m, 0], vel[m, 1] = human_vel[b, i, 0], human_vel[b, i, 1]
-                    goal[m, 0], goal[m, 1] = human_goal[b, i, 0], human_goal[b, i, 1]
-                    rad[m] = human_radius + radius_margin
-                    idx[m] = i
-                    m += 1
-                else:
-                    out[b, i, 0] = 0.0
-                    out[b, i, 1] = 0.0
-            nh = m
-            if robot_visible:
-                pos[m, 0], pos[m, 1] = robot_pos[b, 0], robot_pos[b, 1]
-                vel[m, 0], vel[m, 1] = robot_vel[b, 0], robot_vel[b, 1]
-                goal[m, 0], goal[m, 1] = robot_goal[b, 0], robot_goal[b, 1]
-                rad[m] = robot_radius + radius_margin
-                m += 1
-            if use_sf:
-                sf_velocities(pos, vel, goal, m, segments, sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap,
-                              sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, dt, res)
-            else:
-                for k in range(nh):
-                    # CrowdNav: preferred velocity toward the goal, capped at unit length (not v_pref)
-                    gx = goal[k, 0] - pos[k, 0]
-                    gy = goal[k, 1] - pos[k, 1]
-                    sp = math.sqrt(gx * gx + gy * gy)
-                    if sp > 1.0:
-                        gx /= sp
-                        gy /= sp
-                    vx, vy = orca_velocity(k, pos, vel, rad, m, gx, gy, human_v_pref, obst_point, obst_dir,
-                                           obst_next, obst_prev, obst_convex, obst_tree, neighbor_dist,
-                                           max_neighbors, time_horizon, time_horizon_obst, dt, work_lines,
-                                           work_idx, work_dist)
-                    res[k, 0] = vx
-                    res[k, 1] = vy
-            for k in range(nh):
-                out[b, idx[k], 0] = res[k, 0]
-                out[b, idx[k], 1] = res[k, 1]
+        _human_velocities_rows(c * B // chunks, (c + 1) * B // chunks, human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel, robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_v_pref, radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments, sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, out)
 
 
 @njit(cache=True)
@@ -197,23 +219,27 @@ def orca_robot_actions(human_pos, human_vel, human_mask, robot_pos, robot_vel, r
     vel = np.empty((N + 1, 2))
     rad = np.empty(N + 1)
     for b in range(B):
-        pos[0, 0], pos[0, 1] = robot_pos[b, 0], robot_pos[b, 1]
-        vel[0, 0], vel[0, 1] = robot_vel[b, 0], robot_vel[b, 1]
-        rad[0] = robot_radius + radius_margin + safety_space
-        m = 1
+        # pedestrians first, the robot last: the robot is not its own neighbour, so its row only has to come
+        # after theirs to keep their tie order, and a runtime index keeps numba from specialising on a literal
+        m = 0
         for i in range(N):
             if human_mask[b, i]:
                 pos[m, 0], pos[m, 1] = human_pos[b, i, 0], human_pos[b, i, 1]
                 vel[m, 0], vel[m, 1] = human_vel[b, i, 0], human_vel[b, i, 1]
                 rad[m] = human_radius + radius_margin + safety_space
                 m += 1
+        pos[m, 0], pos[m, 1] = robot_pos[b, 0], robot_pos[b, 1]
+        vel[m, 0], vel[m, 1] = robot_vel[b, 0], robot_vel[b, 1]
+        rad[m] = robot_radius + radius_margin + safety_space
+        me = m
+        m += 1
         gx = robot_goal[b, 0] - robot_pos[b, 0]
         gy = robot_goal[b, 1] - robot_pos[b, 1]
         sp = math.sqrt(gx * gx + gy * gy)
         if sp > 1.0:
             gx /= sp
             gy /= sp
-        vx, vy = orca_velocity(0, pos, vel, rad, m, gx, gy, robot_v_pref, obst_point, obst_dir, obst_next,
+        vx, vy = orca_velocity(me, pos, vel, rad, m, gx, gy, robot_v_pref, obst_point, obst_dir, obst_next,
                                obst_prev, obst_convex, obst_tree, neighbor_dist, max_neighbors, time_horizon,
                                time_horizon_obst, dt, work_lines, work_idx, work_dist)
         out[b, 0] = vx
