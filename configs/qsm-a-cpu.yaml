@@ -1,4 +1,4 @@
-# colson qsm-a training config, dumped from colson.config.preset('qsm-a').
+# colson qsm-a CPU training config: the shipped policies (README, "Training").
 algo: qsm-a
 seed: 0
 sim:
@@ -62,7 +62,7 @@ qsm:
     - 256
   alpha_start: 1.0
   alpha_end: 400.0
-  alpha_anneal_episodes: 30000
+  alpha_anneal_episodes: 20000
   gamma: 0.9
   tau: 0.005
   actor_lr: 0.0003
@@ -71,8 +71,9 @@ qsm:
   exploration_std: 0.1
   target_action_noise: 0.1
   target_sampling_steps: 10
-num_episodes: 30000
+num_episodes: 20000
 prefill_episodes: 2000
+critic_warm_start_updates: 3000
 num_envs: 128
 updates_per_episode: 2.0
 replay_capacity: 1000000

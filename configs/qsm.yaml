@@ -73,6 +73,7 @@ qsm:
   target_sampling_steps: 10
 num_episodes: 100000
 prefill_episodes: 2000
+critic_warm_start_updates: 0
 num_envs: 128
 updates_per_episode: 1.0
 replay_capacity: 1000000

@@ -198,6 +198,9 @@ class TrainConfig:
     """Online training episodes (paper: 100,000), counted after the pre-fill."""
     prefill_episodes: int = 2000
     """ORCA-robot episodes stored in the replay buffer before training (paper: 2000)."""
+    critic_warm_start_updates: int = 0
+    """Critic regression steps onto the pre-fill's Monte Carlo returns before RL (CrowdNav's imitation phase;
+    0 = none, the paper's Algorithm 1 as printed)."""
     num_envs: int = 32
     """Environments stepped together while collecting (one batched denoising chain for all)."""
     updates_per_episode: float = 1.0
@@ -221,7 +224,7 @@ class TrainConfig:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {self.algo!r}")
         _check_int(self, "seed", 0)
-        for name in ("num_episodes", "prefill_episodes", "val_every_episodes"):
+        for name in ("num_episodes", "prefill_episodes", "val_every_episodes", "critic_warm_start_updates"):
             _check_int(self, name, 0)
         for name in ("num_envs", "replay_capacity", "torch_threads", "checkpoint_every_episodes", "val_episodes",
                      "log_every_episodes", "success_window"):

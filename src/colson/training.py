@@ -35,8 +35,8 @@ import numpy as np
 import torch
 
 from colson import checkpoint as ckpt
-from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, obs_to_tensors, pad_humans,
-                                 transition_columns, velocity_to_action)
+from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, make_batch, obs_to_tensors, pad_humans,
+                                 returns_to_go, transition_columns, velocity_to_action)
 from colson.algos.qsm import QSM
 from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
 from colson.sim.env import BatchedCrowdEnv
@@ -245,6 +245,17 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
     return obs
 
 
+def _warm_start_critic(algo: QSM, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
+    """Regress the critics onto the pre-filled demonstrations' discounted returns (no-op with 0 updates)."""
+    if cfg.critic_warm_start_updates <= 0:
+        return
+    rows = replay.get(np.arange(len(replay)))
+    returns = returns_to_go(rows["reward"], rows["episode_id"], rows["step_idx"], algo.discount)
+    for _ in range(cfg.critic_warm_start_updates):
+        idx = rng.integers(0, len(replay), cfg.qsm.batch_size)
+        algo.critic_warm_start(make_batch(replay.get(idx)), torch.as_tensor(returns[idx], dtype=torch.float32))
+
+
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> Path:
     """Train QSM / QSM-A and keep the best actor by validation success.
 
@@ -301,6 +312,7 @@ def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress:
         episode_ids = np.arange(cfg.num_envs, dtype=np.int64)
         loop.next_episode_id = cfg.num_envs
         obs = _prefill(env, obs, replay, cfg, episode_ids, loop)
+        _warm_start_critic(algo, replay, cfg, rng)
     algo.alpha = cfg.qsm.alpha_at(loop.episodes)
 
     log = _CsvLog(out / "progress.csv", CSV_FIELDS)

@@ -154,3 +154,35 @@ def test_replay_buffer_wraps_keeps_optional_columns_and_round_trips():
     assert all(np.array_equal(other.data[k], buf.data[k]) for k in cols) and other.pos == buf.pos
     with pytest.raises(KeyError, match="missing"):
         buf.add(reward=np.zeros(1, np.float32))
+
+
+def test_returns_to_go_on_interleaved_episodes():
+    from colson.algos.common import returns_to_go
+
+    # two episodes written in turn by two environments: ep 7 = rewards (0, 0, 1), ep 9 = (0, -0.25)
+    reward = np.array([0.0, 0.0, 0.0, -0.25, 1.0])
+    episode = np.array([7, 9, 7, 9, 7])
+    step = np.array([0, 0, 1, 1, 2])
+    g = returns_to_go(reward, episode, step, 0.5)
+    np.testing.assert_allclose(g, [0.25, -0.125, 0.5, -0.25, 1.0])
+
+
+def test_critic_warm_start_fits_returns_and_syncs_targets():
+    from colson.algos.common import ObsSpec, make_batch
+
+    algo = QSM(QSMConfig(batch_size=32), ObsSpec())
+    rng = np.random.default_rng(0)
+    rows = {"robot": rng.normal(size=(32, 5)).astype(np.float32),
+            "humans": rng.normal(size=(32, 3, 4)).astype(np.float32), "mask": np.ones((32, 3), bool),
+            "action": rng.uniform(-1, 1, (32, 2)).astype(np.float32), "reward": np.zeros(32, np.float32),
+            "next_robot": np.zeros((32, 5), np.float32), "next_humans": np.zeros((32, 3, 4), np.float32),
+            "next_mask": np.ones((32, 3), bool), "terminated": np.zeros(32, bool), "truncated": np.zeros(32, bool),
+            "episode_id": np.zeros(32, np.int64), "step_idx": np.zeros(32, np.int32)}
+    batch = make_batch(rows)
+    target = torch.as_tensor(rows["robot"][:, 1] * 0.3, dtype=torch.float32)
+    first = algo.critic_warm_start(batch, target)
+    for _ in range(150):
+        last = algo.critic_warm_start(batch, target)
+    assert last < 0.2 * first
+    for p, q in zip(algo.critic.parameters(), algo.critic_targ.parameters()):
+        assert torch.equal(p, q)

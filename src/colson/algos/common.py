@@ -263,3 +263,21 @@ def polyak(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None
     o_params = list(online.parameters())
     torch._foreach_mul_(t_params, 1.0 - tau)
     torch._foreach_add_(t_params, o_params, alpha=tau)
+
+
+def returns_to_go(reward: np.ndarray, episode_id: np.ndarray, step_idx: np.ndarray, discount: float) -> np.ndarray:
+    """Discounted return-to-go of every row, within its episode: G_t = r_t + discount * G_{t+1}.
+
+    Rows may be interleaved across episodes (B environments write in turn); `episode_id` and `step_idx` order
+    them. An episode cut short (a timeout) is treated as ending there.
+    """
+    order = np.lexsort((step_idx, episode_id))  # by episode, then step
+    out = np.empty(len(reward), np.float64)
+    g = 0.0
+    for j in range(len(order) - 1, -1, -1):
+        i = order[j]
+        if j == len(order) - 1 or episode_id[order[j + 1]] != episode_id[i]:
+            g = 0.0
+        g = float(reward[i]) + discount * g
+        out[i] = g
+    return out

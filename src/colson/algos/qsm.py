@@ -209,6 +209,20 @@ class QSM:
         self.actor_opt.step()
         return {"score_loss": float(score_loss.detach()), "grad_q_norm": float(grad_q.norm(dim=-1).mean())}
 
+    def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
+        """One regression step of both critics onto Monte Carlo returns of demonstrations, targets synced.
+
+        The imitation phase CrowdNav runs on its 2000 ORCA episodes before RL, applied to the critics: it gives
+        the bootstrap of Eq. (2) values that already know how far the goal is, instead of ~0 everywhere.
+        """
+        q1, q2 = self.critic(batch.obs.robot, batch.obs.humans, batch.obs.mask, batch.action)
+        loss = F.mse_loss(q1, returns) + F.mse_loss(q2, returns)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        self.critic_targ.load_state_dict(self.critic.state_dict())
+        return float(loss.detach())
+
     # ----------------------------------------------------------------------------------------------------------
     def state_dict(self) -> dict:
         """Nested dict of tensors and plain values (no pickled objects); see colson.checkpoint."""

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Tables I-IV and the success-vs-pedestrians figure for the shipped policies (plus the ORCA rows from
+# scripts/orca_reference.sh), 500 test cases per cell, then `colson report`.
+#   bash scripts/paper_tables.sh [RESULTS_DIR] [POLICIES...]      default: docs/results qsm-a qsm
+set -euo pipefail
+out=${1:-docs/results}
+shift || true
+policies=${*:-qsm-a qsm}
+mkdir -p "$out"
+label() { case "$1" in qsm-a) echo "QSM-A";; qsm) echo "QSM";; *) echo "$1";; esac; }
+for p in $policies; do
+  m=$(label "$p")
+  for model in orca sf; do
+    for vis in visible invisible; do
+      for n in 5 10 15 20; do
+        [ "$model" = sf ] && [ "$n" != 5 ] && continue   # the figure is drawn for ORCA pedestrians
+        colson eval --policy "$p" --method "$m" --human-model "$model" --"$vis" --humans "$n" --episodes 500 \
+          --no-progress --json "$out/$p-$model-$vis-n$n.json" > /dev/null
+      done
+    done
+  done
+done
+# Tables III and IV: the main policy, trained without walls and without a companion objective
+main=${policies%% *}
+colson eval --policy "$main" --method "w/o guidance" --scenario corridor --episodes 500 --no-progress \
+  --json "$out/$main-corridor.json" > /dev/null
+colson eval --policy "$main" --method "w/ guidance" --scenario corridor --guidance wall --episodes 500 \
+  --no-progress --json "$out/$main-corridor-wall.json" > /dev/null
+colson eval --policy "$main" --method "w/o guidance" --scenario companion --episodes 500 --no-progress \
+  --json "$out/$main-companion.json" > /dev/null
+colson eval --policy "$main" --method "w/ guidance" --scenario companion --guidance companion --episodes 500 \
+  --no-progress --json "$out/$main-companion-guided.json" > /dev/null
+colson report "$out"
