@@ -39,3 +39,27 @@ def test_bad_arguments_exit_nonzero_with_clear_message():
     assert r.exit_code != 0 and "num_humans" in r.output
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--guidance", "wall"])
     assert r.exit_code != 0 and "diffusion policies" in r.output
+
+
+def test_report_on_malformed_results_dir_fails_clearly(tmp_path):
+    r = CliRunner().invoke(main, ["report", str(tmp_path / "missing")])
+    assert r.exit_code != 0 and "missing" in r.output
+    (tmp_path / "bad.json").write_text('{"episodes": 3}')
+    r = CliRunner().invoke(main, ["report", str(tmp_path)])
+    assert r.exit_code != 0 and "bad.json" in r.output
+
+
+def test_report_regenerates_orca_rows(tmp_path):
+    for vis in ("--visible", "--invisible"):
+        res = CliRunner().invoke(main, ["eval", "--policy", "orca", "--method", "ORCA", vis, "--episodes", "50",
+                                        "--no-progress", "--json", str(tmp_path / f"orca{vis}.json")])
+        assert res.exit_code == 0, res.output
+    r = CliRunner().invoke(main, ["report", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    table = (tmp_path / "report" / "table1_orca_circle.md").read_text()
+    assert "| ORCA | 100.00 ± 0.00 |" in table
+
+
+def test_unknown_policy_lists_names():
+    r = CliRunner().invoke(main, ["eval", "--policy", "no-such-policy", "--episodes", "2"])
+    assert r.exit_code != 0 and "qsm-a" in r.output

@@ -23,7 +23,7 @@ def test_test_case_option_and_orca_episode():
         steps += 1
         if term or trunc:
             break
-    assert info["outcome"] == "success" and steps == 45  # social_force.md 9C: 11.25 s
+    assert info["outcome"] == "success" and steps == 45  # the original environment: 11.25 s
 
 
 def test_corridor_info_has_wall_point():

@@ -199,8 +199,8 @@ class TrainConfig:
     prefill_episodes: int = 2000
     """ORCA-robot episodes stored in the replay buffer before training (paper: 2000)."""
     critic_warm_start_updates: int = 0
-    """Critic regression steps onto the pre-fill's Monte Carlo returns before RL (CrowdNav's imitation phase;
-    0 = none, the paper's Algorithm 1 as printed)."""
+    """Critic regression steps onto the pre-fill's Monte Carlo returns before RL (CrowdNav's imitation phase),
+    followed by as many score-network steps on the warm critics; 0 = none, the paper's Algorithm 1 as printed."""
     num_envs: int = 32
     """Environments stepped together while collecting (one batched denoising chain for all)."""
     updates_per_episode: float = 1.0

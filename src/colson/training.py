@@ -246,7 +246,10 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
 
 
 def _warm_start_critic(algo: QSM, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
-    """Regress the critics onto the pre-filled demonstrations' discounted returns (no-op with 0 updates)."""
+    """Regress the critics onto the pre-filled demonstrations' discounted returns, then fit the score network to
+    the warm critics (Eq. 6 at the starting alpha) for as many steps, so that the first online episodes already
+    follow them. No-op with 0 updates.
+    """
     if cfg.critic_warm_start_updates <= 0:
         return
     rows = replay.get(np.arange(len(replay)))
@@ -254,6 +257,9 @@ def _warm_start_critic(algo: QSM, replay: ReplayBuffer, cfg: TrainConfig, rng: n
     for _ in range(cfg.critic_warm_start_updates):
         idx = rng.integers(0, len(replay), cfg.qsm.batch_size)
         algo.critic_warm_start(make_batch(replay.get(idx)), torch.as_tensor(returns[idx], dtype=torch.float32))
+    for _ in range(cfg.critic_warm_start_updates):
+        batch = replay.sample(cfg.qsm.batch_size, rng)
+        algo.score_update(batch.obs, batch.action)
 
 
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> Path:

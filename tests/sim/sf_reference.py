@@ -1,8 +1,8 @@
 """Slow, obvious numpy twin of `colson.sim.social_force.sf_velocities`, the test oracle.
 
-Written from the pseudo-code of `shared/reference/social_force.md` section 6: whole (n, n) arrays of relative
+Written as plainly as possible: whole (n, n) arrays of relative
 positions, three potential evaluations, the forward difference, the field-of-view weight, a sum over b in index
-order, the Euler step and the cap. The spec reports this form bit-identical to the `socialforce` 0.1.0 package.
+order, the Euler step and the cap. This form is bit-identical to the `socialforce` 0.1.0 package.
 It adds the kernel's two documented guards (e = 0 at the goal, no cap at zero speed) and its wall term, written
 independently here, vectorised over agents and segments.
 """

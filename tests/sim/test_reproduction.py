@@ -17,7 +17,7 @@ PAPER = {
 }
 
 # per-case outcomes (s/c) of the original social-force environment with the ORCA robot, test cases 0-499,
-# visible then invisible (social_force.md, section 9C)
+# visible then invisible (RGL's crowd_sim with the socialforce 0.1.0 package)
 _LINES = (Path(__file__).parent / "data" / "sf_reference_outcomes.txt").read_text().split()
 SF_VISIBLE, SF_INVISIBLE = _LINES[0], _LINES[1]
 
@@ -43,7 +43,7 @@ def test_social_force_outcomes_case_by_case(visible, expected):
 
 
 def test_social_force_test_case_0_first_step():
-    """social_force.md 9C: human 0 after one env step of test case 0, visible; episode lengths."""
+    """The original environment's values: human 0 after one env step of test case 0, visible; episode lengths."""
     import numpy as np
 
     from colson.sim.crowd import Crowd

@@ -4,8 +4,7 @@ Papers: M. Psenka, A. Escontrela, P. Abbeel, Y. Ma, "Learning a Diffusion Model 
 Q-Score Matching", ICML 2024 (arXiv 2312.11752); K. Matsumoto, Y. Tomita, Y. Hyodo, R. Kurazume, "COLSON:
 Controllable Learning-Based Social Navigation via Diffusion-Based Reinforcement Learning" (Algorithm 1 and
 Section "Q-Score Matching and Annealing"). Reference code read, not copied: the official QSM learner
-(`Alescontrela/score_matching_rl`, jaxrl5/agents/score_matching/score_matching_learner.py), as summarised in
-/work/shared/reference/algorithms.md, section 2.1.
+(`Alescontrela/score_matching_rl`, jaxrl5/agents/score_matching/score_matching_learner.py).
 
 Objects: the diffusion actor (own GNN encoder c_pi and noise network eps_theta), twin critics Q_1, Q_2 (each with
 its own GNN) and their Polyak targets Q'_1, Q'_2. No target actor. One `update` on a replay batch (s, a, r, s', m),

@@ -1,6 +1,6 @@
 """Q networks: each critic owns its GNN encoder and maps [c_Q(s), a] to a scalar through a Mish MLP.
 
-Mish rather than ReLU because QSM trains the actor on grad_a Q (/work/shared/reference/algorithms.md, 2.1): a
+Mish rather than ReLU because QSM trains the actor on grad_a Q (algos/qsm.py, Eq. 6): a
 ReLU critic has a piecewise-constant action gradient, a Mish one a smooth gradient field.
 """
 

@@ -2,7 +2,7 @@
 
 An MLP with Mish activations over [x_k, e(k), c], where e(k) is a sinusoidal embedding of the denoising step
 passed through a small Mish MLP (the DIPO/QVPO layout; QSM's raw-integer Fourier input is badly scaled at
-T = 100, see /work/shared/reference/algorithms.md, 1.5) and c is the actor encoder's output.
+T = 100; see docs/DESIGN.md, Learning) and c is the actor encoder's output.
 
 Speed: the first layer is split as W [x; e; c] + b = W_x x + (W_e e(k) + b) + W_c c. The time part is a (T, H)
 table, the condition part is computed once per action, so one denoising step costs one (B, A) x (A, H) product

@@ -1,7 +1,6 @@
 """Attention graph encoder of the crowd (Relational Graph Learning, Chen et al., IROS 2020).
 
-Dimensions and structure follow RGL's `graph_model.py` as described in /work/shared/reference/crowdnav.md
-("RGL architecture"):
+Dimensions and structure follow RGL's `crowd_nav/policy/graph_model.py` (ChanganVR/RelationalGraphLearning):
 
     X = [w_r(s^r); w_h(s^1); ...; w_h(s^N)]                (B, 1 + N, E), w_r: 5->64->32, w_h: 4->64->32, ReLU
     A = row-softmax(X W_a X^T), padded pedestrians masked  (B, 1 + N, 1 + N), embedded Gaussian, computed once

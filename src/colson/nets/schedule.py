@@ -1,7 +1,7 @@
 """Noise schedule, forward noising and the reverse (ancestral) sampler with a guidance hook.
 
 The chain is the discrete DDPM of Ho et al. (2020) with the variance-preserving (VP) beta schedule of
-Song et al. (2021), the default of the official QSM code (see /work/shared/reference/algorithms.md, 1.5):
+Song et al. (2021), the default of the official QSM code (`jaxrl5/networks/diffusion.py`):
 
     beta_k = 1 - exp(-b_min / T - (b_max - b_min) (2k - 1) / (2 T^2)),   k = 1..T,  b_min = 0.1, b_max = 10.
 

@@ -2,7 +2,8 @@
 
 Helbing, D. and Molnar, P. (1995), "Social force model for pedestrian dynamics", Phys. Rev. E 51, 4282. The
 variant here is the one behind COLSON's Table II: RGL's `CentralizedSocialForce` on the `socialforce` 0.1.0
-package, specified in `shared/reference/social_force.md` (section numbers below refer to it). For agent a, with
+package (ChanganVR/socialforce), reproduced case by case (tests/sim/test_reproduction.py); the numbers in
+brackets name the steps of that model. For agent a, with
 the state at the start of the step (a Jacobi update) and dt = 0.25 s:
 
 1. e_a = (g_a - r_a) / |g_a - r_a|                                   desired direction (3.1)
@@ -16,7 +17,7 @@ the state at the start of the step (a Jacobi update) and dt = 0.25 s:
 7. v_a' = w * min(1, 1.3 u0 / |w|), w = v_a + dt F_a                 Euler step and speed cap (3.7)
 
 The caller moves the agents (r_a' = r_a + v_a' dt). Norms are sqrt(x*x + y*y) and every expression keeps the
-spec's operation order, so the only difference from the package is the 1-ulp spread between libm's exp and
+package's operation order, so the only difference from the package is the 1-ulp spread between libm's exp and
 numpy's (section 7), which the finite difference amplifies to under 1e-9 m per 5-human episode.
 
 The wall term is our extension for the corridor scenario; RGL never passes a boundary (3.6).
@@ -34,7 +35,7 @@ from colson.sim.state import SocialForceParams
 
 @numba.njit(cache=True)
 def _desired_direction(pos, goal, i):
-    """Unit vector from agent i to its goal; (0, 0) at the goal instead of the spec's 0/0 = NaN."""
+    """Unit vector from agent i to its goal; (0, 0) at the goal instead of the package's 0/0 = NaN."""
     dx = goal[i, 0] - pos[i, 0]
     dy = goal[i, 1] - pos[i, 1]
     norm = math.sqrt(dx * dx + dy * dy)
@@ -89,7 +90,7 @@ def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, co
     """New velocities of the first n agents after one social-force step (module docstring, steps 1-7).
 
     Callable from other njit kernels: the crowd simulator calls it once per environment with the humans first
-    and the robot appended last when it is visible, then discards the robot's row (spec section 4). It
+    and the robot appended last when it is visible, then discards the robot's row (as RGL's CentralizedSocialForce does). It
     allocates nothing and reads only the step's initial state, so `out` must not alias `pos`, `vel` or `goal`.
 
     Two guards leave the reference path untouched. An agent exactly at its goal gets e = 0 rather than NaN
@@ -98,7 +99,7 @@ def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, co
     package's min(1, inf) does.
 
     Walls replace the sampled-boundary closest point of the package's `PedSpacePotential` (the nearest
-    *sample point* of each boundary polyline, spec 3.6) with the closest point of each segment, its
+    *sample point* of each boundary polyline) with the closest point of each segment, its
     projection clamped to the ends, so the push does not depend on how densely a wall is sampled. The force
     carries no field-of-view weight; the segments' forces are summed in order, then added to F after the
     pair sum, where the package adds its boundary term. It is the analytic gradient, not the pair term's
@@ -172,8 +173,7 @@ def sf_constants(params: SocialForceParams) -> tuple[float, ...]:
     """The scalar arguments of `sf_velocities` between `segments` and `dt`, in its order.
 
     Computed the way the package does (cos(200 / 2 / 180 * pi), 1.3 * u0) so the constants match to the bit;
-    that cosine is -0.1736481776669303, one ulp from the -0.17364817766693033 (cos of exactly 100 deg) that the
-    spec prints.
+    that cosine is -0.1736481776669303, one ulp from the -0.17364817766693033 (cos of exactly 100 deg).
 
     Returns:
         (tau, u0, v0, sigma, speed_cap, cos_half_fov, out_of_view_weight, h, wall_u0, wall_range), all float.
