@@ -1,6 +1,6 @@
 """Training and sampling throughput of the shipped QSM-A configuration.
 
-Prints, for the shipped config (colson.config.preset("qsm-a")):
+Prints, for the shipped config (configs/qsm-a-cpu.yaml, the one that trained the shipped QSM-A policy):
   * collection: env steps/s with the batched policy (num_envs at once, full 100-step chain, exploration on);
   * updates/s of QSM.update at the configured batch size;
   * the projected wall time of the full run;
@@ -20,6 +20,7 @@ import argparse
 import os
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -27,7 +28,7 @@ import torch
 from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, obs_to_tensors, transition_columns,
                                  velocity_to_action)
 from colson.algos.qsm import QSM
-from colson.config import preset
+from colson.config import TrainConfig, from_yaml
 from colson.nets.denoiser import DenoiserConfig, DiffusionActor
 from colson.sim.env import BatchedCrowdEnv
 from colson.training import pin_torch_threads
@@ -84,15 +85,17 @@ def sampling(actor: DiffusionActor, obs, reps: int, plain_envs: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and no width table")
+    parser.add_argument("--config", default=str(Path(__file__).resolve().parents[1] / "configs" / "qsm-a-cpu.yaml"),
+                        help="training config to measure [configs/qsm-a-cpu.yaml]")
     args = parser.parse_args()
     reps = 5 if args.quick else 15
 
-    cfg = preset("qsm-a")
+    cfg = from_yaml(Path(args.config), TrainConfig)
     torch.set_num_threads(cfg.torch_threads)
     spec = ObsSpec.from_sim(cfg.sim)
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}"
     print(f"machine: {machine}; load average at start {os.getloadavg()[0]:.2f}")
-    print(f"config: qsm-a preset, num_envs={cfg.num_envs}, batch={cfg.qsm.batch_size}, "
+    print(f"config: {args.config}, num_envs={cfg.num_envs}, batch={cfg.qsm.batch_size}, "
           f"T={cfg.qsm.denoiser.num_steps}, target chain={cfg.qsm.target_sampling_steps}, "
           f"denoiser={cfg.qsm.denoiser.hidden}, critic={cfg.qsm.critic.hidden}, threads={cfg.torch_threads}")
 

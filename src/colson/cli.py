@@ -163,5 +163,36 @@ def train_cmd(algo, config_path, seed, episodes, out, resume_dir, progress):
     click.echo(f"run folder: {path}")
 
 
+@main.command("grid")
+@click.argument("spec_path", type=click.Path(exists=True, dir_okay=False))
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Results folder, one JSON per cell [results/SPEC_STEM].")
+@click.option("--local", is_flag=True, help="Run the cells one after another in this process, without Ray.")
+@click.option("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance [all].")
+@click.option("--address", default=None, help="Ray cluster to join (auto or HOST:PORT) instead of a local one.")
+@click.option("--dry-run", is_flag=True, help="List the cells and whether each is done; run nothing.")
+def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
+    """Run a grid of evaluations or trainings from a YAML/JSON spec; finished cells are skipped on a rerun."""
+    from colson import grid
+
+    out = Path(out) if out else Path("results") / Path(spec_path).stem
+    if local and address:
+        raise click.UsageError("--local runs without Ray; leave out --address")
+    try:
+        g = grid.load_grid(spec_path)
+        if dry_run:
+            for cell in g.cells:
+                done = "done" if grid.result_path(cell, out).is_file() else "todo"
+                click.echo(f"  {done}  {cell.name}  ({cell.command()})")
+            click.echo(f"grid: {len(g.cells)} cells -> {out}")
+            return
+        summary = grid.run_grid(g, out, local=local, num_cpus=num_cpus, address=address, echo=click.echo)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(exc)
+    click.echo(grid.format_summary(g, summary))
+    if summary.failed:
+        sys.exit(1)
+
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,0 +1,256 @@
+"""The controller behind the ROS 2 node: latest inputs in, one holonomic velocity command out; no rclpy import.
+
+Keeping it free of ROS lets the tests drive it with plain numbers, and keeps the node a thin shell of
+subscriptions, a timer and a publisher.
+
+Per control step (every `period` seconds, the simulator's dt of 0.25 s by default):
+
+1. Stop (zero command, with the reason) when odometry or pedestrians are missing or older than
+   `stale_timeout`, when there is no goal, or once the goal is within `goal_tolerance` (latched until a new
+   goal arrives, as an episode ends at success).
+2. Turn the scene into the policy frame (see `colson_ros2.conversions`) and build the observation exactly as
+   the simulator does: goal and pedestrians relative to the robot, pedestrian velocities relative to the
+   robot's, the nearest wall point, the companion target's position one step ago.
+3. Sample the policy (with guidance when a weight is positive), turn the velocity back into the world frame,
+   bound its speed by `v_pref` and express it in the body frame for cmd_vel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from colson_ros2.conversions import (RobotState, clip_speed, estimate_velocities, goal_frame_angle,
+                                     nearest_wall_point, rotate, world_to_body)
+
+HOLONOMIC_HEADING = math.pi / 2
+"""Heading feature given to the policy. The simulator's holonomic robot never turns (it keeps its initial
+heading pi/2), so a holonomic policy has only ever seen this value, whatever the real robot's yaw."""
+STATUSES = ("ok", "no_odometry", "stale_odometry", "no_pedestrians", "stale_pedestrians", "no_goal",
+            "goal_reached")
+
+
+@dataclass
+class NavigatorConfig:
+    """Node parameters that shape the command (topics live in the node)."""
+
+    policy: str = "qsm-a"
+    """Shipped policy name (qsm-a, qsm) or path of a .safetensors checkpoint; holonomic diffusion policies only."""
+    v_pref: float = 1.0
+    """Speed bound (m/s) of the command; the policy's own bound (its training v_pref) applies as well."""
+    wall_weight: float = 0.0
+    """Weight of the wall guidance term (0 = off); needs walls."""
+    companion_weight: float = 0.0
+    """Weight of the companion guidance term (0 = off); needs a companion target."""
+    period: float = 0.25
+    """Control period (s); the simulator's dt, which the policies were trained at."""
+    stale_timeout: float = 0.5
+    """Inputs older than this (s) stop the robot."""
+    goal_tolerance: float = 0.3
+    """Distance (m) at which the goal counts as reached (the simulator's: the robot radius)."""
+    max_pedestrian_speed: float = 2.0
+    """Gate (m/s) of the frame-to-frame matching that estimates pedestrian velocities."""
+    align_to_goal: bool = True
+    """Turn the scene so that the goal lies along +y, as in every training episode."""
+    seed: int = 0
+    """Seed of the sampling noise."""
+    torch_threads: int = 1
+    """Torch intra-op threads."""
+
+    def __post_init__(self) -> None:
+        for name in ("v_pref", "period", "stale_timeout", "goal_tolerance", "max_pedestrian_speed"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
+        for name in ("wall_weight", "companion_weight"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0 (0 turns the term off); got {value!r}")
+        if not (isinstance(self.torch_threads, int) and self.torch_threads >= 1):
+            raise ValueError(f"torch_threads must be an integer >= 1; got {self.torch_threads!r}")
+
+    @property
+    def guidance(self) -> tuple[str, ...]:
+        """Terms in the NAME:WEIGHT form of `colson.api.parse_guidance`, zero weights left out."""
+        terms = (("wall", self.wall_weight), ("companion", self.companion_weight))
+        return tuple(f"{name}:{w!r}" for name, w in terms if w > 0)
+
+
+class Command(NamedTuple):
+    """One control step's output."""
+
+    vx: float
+    """Body frame, forward (m/s)."""
+    vy: float
+    """Body frame, left (m/s)."""
+    status: str
+    """One of STATUSES; anything but "ok" comes with a zero command."""
+
+
+class _Crowd(NamedTuple):
+    """What a rollout policy reads from the simulator: only its parameters (dt, robot radius) for guidance."""
+
+    params: object
+
+
+def load_robot(cfg: NavigatorConfig):
+    """The rollout policy and the simulator parameters it was trained with, control period applied.
+
+    Raises:
+        ValueError: a built-in policy (they need the simulator's state) or a unicycle policy.
+        FileNotFoundError: an unknown name or a missing checkpoint.
+    """
+    from colson import api
+
+    if cfg.policy in api.BUILTIN_POLICIES:
+        raise ValueError(f"{cfg.policy!r} needs the simulator's state; the node runs diffusion policies: a shipped "
+                         f"name or a .safetensors checkpoint path")
+    robot = api.make_policy(cfg.policy, cfg.guidance, cfg.torch_threads)
+    sim = robot.policy.config.sim
+    if sim.kinematics != "holonomic":
+        raise ValueError(f"{cfg.policy!r} was trained with {sim.kinematics} kinematics; the node commands a "
+                         f"holonomic base (vx, vy)")
+    return robot, sim.replace(dt=float(cfg.period))
+
+
+def policy_observation(robot: RobotState, goal, human_pos, human_vel, wall_point, target_prev, angle: float):
+    """One-row observation in the policy frame, with the simulator's feature layout.
+
+    Args:
+        robot: world-frame pose and velocity.
+        goal: (2,) world frame.
+        human_pos, human_vel: (N, 2) world frame.
+        wall_point: (2,) nearest wall point, world frame; NaN without walls.
+        target_prev: (2,) companion target one step ago, world frame; NaN without a target.
+        angle: world -> policy frame rotation (`goal_frame_angle`).
+
+    Returns:
+        `colson.sim.state.Observation` with B = 1.
+    """
+    # act_one() takes no wall point or companion target, so guidance needs the observation itself.
+    from colson.sim.state import Observation
+
+    p = rotate((robot.px, robot.py), angle)  # (2,)
+    v = rotate((robot.vx, robot.vy), angle)
+    hp = rotate(np.asarray(human_pos, float).reshape(-1, 2), angle)  # (N, 2)
+    hv = rotate(np.asarray(human_vel, float).reshape(-1, 2), angle)
+    humans = np.concatenate([hp - p, hv - v], axis=-1)[None].astype(np.float32)  # (1, N, 4)
+    feat = np.concatenate([rotate(goal, angle) - p, v, [HOLONOMIC_HEADING]])[None].astype(np.float32)  # (1, 5)
+    return Observation(robot=feat, humans=humans, mask=np.ones(humans.shape[:2], bool), robot_pos=p[None],
+                       wall_point=rotate(wall_point, angle)[None], target_prev_pos=rotate(target_prev, angle)[None])
+
+
+class Navigator:
+    """Holds the latest inputs and turns them into commands.
+
+    Args:
+        cfg: the parameters.
+        robot: a rollout policy (`act(obs, state, crowd, rngs)`); built from `cfg.policy` when None.
+        sim: the simulator parameters that guidance reads (dt, robot radius); taken with `robot` when None.
+    """
+
+    def __init__(self, cfg: NavigatorConfig, robot=None, sim=None):
+        self.cfg = cfg
+        if robot is None:
+            robot, sim = load_robot(cfg)
+        self.robot = robot
+        self._crowd = _Crowd(sim)
+        self._rng = np.random.default_rng(cfg.seed)
+        self._state: RobotState | None = None
+        self._state_t = -math.inf
+        self._peds = np.zeros((0, 2))
+        self._ped_vel = np.zeros((0, 2))
+        self._ped_t = -math.inf
+        self._ped_clock: float | None = None
+        self._goal: np.ndarray | None = None
+        self._angle: float | None = None
+        self._reached = False
+        self._walls = np.zeros((0, 2, 2))
+        self._target: np.ndarray | None = None
+        self._target_t = -math.inf
+        self._target_last_step: np.ndarray | None = None
+
+    def update_robot(self, state: RobotState, now: float) -> None:
+        """Latest odometry, received at `now` (s)."""
+        self._state, self._state_t = state, now
+
+    def update_pedestrians(self, positions, now: float, stamp: float | None = None) -> None:
+        """Latest detections (N, 2), world frame; velocities come from the previous message.
+
+        Args:
+            positions: (N, 2).
+            now: receipt time (s), for staleness.
+            stamp: the message's own time (s) if set; differences of stamps are truer than of receipt times.
+        """
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        clock = now if stamp is None else stamp
+        if self._ped_clock is not None:
+            dt = clock - self._ped_clock
+            if dt <= 1e-6:  # a repeated message: fresh, but nothing to difference
+                self._ped_t = now
+                return
+            self._ped_vel = estimate_velocities(self._peds, positions, dt, self.cfg.max_pedestrian_speed)
+        else:
+            self._ped_vel = np.zeros_like(positions)
+        self._peds, self._ped_t, self._ped_clock = positions, now, clock
+
+    def set_goal(self, goal) -> None:
+        """A goal (2,), world frame; the same goal again changes nothing (publishers may repeat it)."""
+        goal = np.asarray(goal, dtype=np.float64).reshape(2)
+        if self._goal is not None and np.allclose(goal, self._goal, rtol=0, atol=1e-6):
+            return
+        self._goal, self._angle, self._reached = goal, None, False
+
+    def set_walls(self, segments) -> None:
+        """Static wall segments (S, 2, 2), world frame."""
+        self._walls = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
+
+    def update_companion(self, position, now: float) -> None:
+        """Latest position (2,) of the pedestrian to accompany, world frame."""
+        self._target, self._target_t = np.asarray(position, dtype=np.float64).reshape(2), now
+
+    def status(self, now: float) -> str:
+        """Why the robot would stop now ("ok" when it would not)."""
+        if self._state is None:
+            return "no_odometry"
+        if now - self._state_t > self.cfg.stale_timeout:
+            return "stale_odometry"
+        if self._ped_clock is None:
+            return "no_pedestrians"
+        if now - self._ped_t > self.cfg.stale_timeout:
+            return "stale_pedestrians"
+        if self._goal is None:
+            return "no_goal"
+        if self._reached or math.dist((self._state.px, self._state.py), self._goal) <= self.cfg.goal_tolerance:
+            self._reached = True
+            return "goal_reached"
+        return "ok"
+
+    def step(self, now: float) -> Command:
+        """One control step at time `now` (s)."""
+        status = self.status(now)
+        target_prev = self._companion_prev(now)
+        if status != "ok":
+            return Command(0.0, 0.0, status)
+        s = self._state
+        p = np.array([s.px, s.py])
+        if self._angle is None:  # fixed per goal, like an episode's frame
+            self._angle = goal_frame_angle(p, self._goal) if self.cfg.align_to_goal else 0.0
+        obs = policy_observation(s, self._goal, self._peds, self._ped_vel, nearest_wall_point(p, self._walls),
+                                 target_prev, self._angle)
+        v_policy = np.asarray(self.robot.act(obs, None, self._crowd, [self._rng]), dtype=np.float64)[0]  # (2,)
+        v_world = clip_speed(rotate(v_policy, -self._angle), self.cfg.v_pref)
+        vx, vy = world_to_body(v_world, s.yaw)
+        return Command(float(vx), float(vy), "ok")
+
+    def _companion_prev(self, now: float) -> np.ndarray:
+        """p^i_{t-1}: the target as it was at the previous step (its current position on the first step)."""
+        if self._target is None or now - self._target_t > self.cfg.stale_timeout:
+            self._target_last_step = None
+            return np.full(2, np.nan)
+        prev = self._target if self._target_last_step is None else self._target_last_step
+        self._target_last_step = self._target
+        return prev

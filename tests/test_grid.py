@@ -1,0 +1,163 @@
+import json
+import sys
+
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from colson import grid
+from colson.cli import main
+from colson.eval.metrics import CORE_KEYS
+
+TWO_ORCA_CELLS = {"methods": ["orca"], "visibility": ["visible", "invisible"], "episodes": 3, "batch_size": 3}
+
+
+def _names(g):
+    return [c.name for c in g.cells]
+
+
+def test_axes_expand_to_their_product_and_builtins_collapse_seeds_and_guidance():
+    g = grid.parse_grid({"methods": ["orca", {"method": "QSM-A", "policy": "runs/a-seed{seed}/best.safetensors"}],
+                         "seeds": [0, 1, 2], "human_models": ["orca", "sf"], "visibility": [True, "invisible"],
+                         "humans": [5, 10], "guidance": [[], "wall:1 companion:0.5"]})
+    by_method = {m: [c for c in g.cells if c.method == m] for m in ("orca", "QSM-A")}
+    assert len(by_method["orca"]) == 2 * 2 * 2  # models x visibility x humans; one seed, no guidance
+    assert all(c.seed is None and c.guidance == () for c in by_method["orca"])
+    assert len(by_method["QSM-A"]) == 3 * 2 * 2 * 2 * 2
+    c = next(c for c in by_method["QSM-A"] if c.seed == 2 and c.guidance)
+    assert c.policy == "runs/a-seed2/best.safetensors" and c.eval_seed == 2
+    assert c.guidance == ("wall:1", "companion:0.5")
+    assert len(set(_names(g))) == len(g.cells)
+
+
+def test_scenario_default_crowd_and_a_single_value_for_a_list():
+    g = grid.parse_grid({"methods": "orca", "scenarios": ["corridor", "circle_crossing"]})
+    assert [(c.scenario, c.humans) for c in g.cells] == [("corridor", 3), ("circle_crossing", 5)]
+
+
+@pytest.mark.parametrize("spec, message", [
+    ({"methods": ["orca"], "human_model": ["sf"]}, "unknown grid key(s) human_model for mode eval; allowed: mode, "
+                                                   "methods, seeds, human_models"),
+    ({"methods": ["orca"], "human_models": ["rvo"]}, "values from orca, sf; got 'rvo'"),
+    ({"methods": ["orca"], "visibility": ["seen"]}, "visible, invisible"),
+    ({"methods": ["orca"], "scenarios": ["maze"]}, "circle_crossing, square_crossing, corridor, companion"),
+    ({"methods": ["orca"], "episodes": 600}, "500 cases"),
+    ({"methods": ["orca"], "seeds": []}, "at least one value"),
+    ({"methods": [{"name": "x", "policy": "orca"}]}, "keys method, policy"),
+    ({"methods": ["runs/a/best.safetensors"]}, "needs a display name"),
+    ({"methods": ["qsm-a"], "guidance": [["walls"]]}, "wall, companion"),
+    ({"methods": ["orca"], "guidance": [["wall"]]}, "no cells"),
+    ({"seeds": [0]}, "needs 'methods'"),
+    ({"mode": "sweep", "methods": ["orca"]}, "eval, train"),
+    ({"mode": "train", "methods": ["qsm"], "visibility": ["visible"]}, "allowed: mode, methods, seeds, config, "
+                                                                       "train_episodes, cpus_per_cell"),
+    ({"mode": "train", "methods": ["dqn"]}, "qsm, qsm-a"),
+])
+def test_bad_specs_name_what_is_allowed(spec, message):
+    with pytest.raises(grid.GridError) as info:
+        grid.parse_grid(spec)
+    assert message in str(info.value)
+
+
+def test_names_are_deterministic_and_change_only_with_what_decides_the_result():
+    g = grid.parse_grid(TWO_ORCA_CELLS)
+    # a literal: the name must not depend on the process (no hash(), no dict order)
+    assert _names(g) == ["orca_circle_crossing_orca_visible_n5_a02bf7d4",
+                         "orca_circle_crossing_orca_invisible_n5_f46b9a72"]
+    assert _names(grid.parse_grid({**TWO_ORCA_CELLS, "workers": 2, "batch_size": 1})) == _names(g)
+    assert set(_names(grid.parse_grid({**TWO_ORCA_CELLS, "episodes": 4}))).isdisjoint(_names(g))
+
+
+def test_train_cells_are_named_by_the_config_content(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("a: 1\n")
+    one = grid.parse_grid({"mode": "train", "methods": ["qsm-a", "qsm"], "seeds": [0, 1], "config": str(cfg)})
+    assert [(c.policy, c.seed) for c in one.cells] == [("qsm-a", 0), ("qsm-a", 1), ("qsm", 0), ("qsm", 1)]
+    assert one.cells[0].command().startswith("colson train --algo qsm-a --seed 0 --config ")
+    cfg.write_text("a: 2\n")
+    two = grid.parse_grid({"mode": "train", "methods": ["qsm-a", "qsm"], "seeds": [0, 1], "config": str(cfg)})
+    assert set(_names(one)).isdisjoint(_names(two))
+    assert grid.result_path(one.cells[0], tmp_path).parent == tmp_path / "train"
+
+
+def test_resume_runs_only_the_cells_without_a_result(tmp_path, monkeypatch):
+    g = grid.parse_grid({**TWO_ORCA_CELLS, "human_models": ["orca", "sf"]})
+    done = g.cells[1]
+    grid.result_path(done, tmp_path).write_text("{}")
+    calls = []
+
+    def fake_run_cell(cell, grid_, out_dir):
+        calls.append(cell.name)
+        if cell is g.cells[2]:
+            raise RuntimeError("boom")
+        return {"success_rate": 1.0, "config": {}}
+
+    monkeypatch.setattr(grid, "run_cell", fake_run_cell)
+    lines = []
+    summary = grid.run_grid(g, tmp_path, local=True, echo=lines.append)
+    assert calls == [g.cells[0].name, g.cells[2].name, g.cells[3].name]
+    assert summary.skipped == [done.name] and list(summary.failed) == [g.cells[2].name]
+    assert "RuntimeError: boom" in (tmp_path / "errors" / f"{g.cells[2].name}.txt").read_text()
+    assert not grid.result_path(g.cells[2], tmp_path).exists() and len(lines) == 3
+    text = grid.format_summary(g, summary)
+    assert "4 cells, 2 run, 1 skipped (result present), 1 failed" in text and "boom" in text
+    calls.clear()
+    monkeypatch.setattr(grid, "run_cell", lambda c, g_, o: calls.append(c.name) or {"config": {}})
+    summary = grid.run_grid(g, tmp_path, local=True, echo=lines.append)
+    assert calls == [g.cells[2].name] and not summary.failed  # only the failed cell is retried
+    assert not (tmp_path / "errors" / f"{g.cells[2].name}.txt").exists()
+
+
+def test_local_cli_grid_writes_results_resumes_and_feeds_report(tmp_path):
+    spec = tmp_path / "two.yaml"
+    spec.write_text(yaml.safe_dump(TWO_ORCA_CELLS))
+    out = tmp_path / "out"
+    res = CliRunner().invoke(main, ["grid", str(spec), "--out", str(out), "--local"])
+    assert res.exit_code == 0, res.output
+    assert "2 cells, 2 run, 0 skipped" in res.output and f"colson report {out}" in res.output
+    files = sorted(out.glob("*.json"))
+    assert [f.stem for f in files] == sorted(_names(grid.parse_grid(TWO_ORCA_CELLS)))
+    data = {f.stem: json.loads(f.read_text()) for f in files}
+    for d in data.values():
+        assert set(CORE_KEYS) <= set(d) and d["episodes"] == 3 and d["config"]["method"] == "orca"
+        assert d["config"]["command"].startswith("colson eval --policy orca")
+    assert sorted(d["config"]["visible"] for d in data.values()) == [False, True]
+    res = CliRunner().invoke(main, ["grid", str(spec), "--out", str(out), "--local"])
+    assert res.exit_code == 0 and "2 cells, 0 run, 2 skipped" in res.output
+    assert json.loads(files[0].read_text()) == data[files[0].stem]  # untouched
+    res = CliRunner().invoke(main, ["report", str(out)])
+    assert res.exit_code == 0, res.output
+
+
+def test_cell_result_equals_colson_eval(tmp_path):
+    cell = grid.parse_grid(TWO_ORCA_CELLS).cells[1]
+    out = tmp_path / "eval.json"
+    res = CliRunner().invoke(main, [*cell.command().split()[1:], "--json", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    mine = grid.run_cell(cell, grid.parse_grid(TWO_ORCA_CELLS), str(tmp_path))
+    ref = json.loads(out.read_text())
+    assert {k: mine[k] for k in CORE_KEYS if k != "episodes_per_s"} == \
+        {k: ref[k] for k in CORE_KEYS if k != "episodes_per_s"}
+
+
+def test_without_ray_the_error_names_the_extra_and_local(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(grid.GridError, match=r"pip install -e '\.\[grid\]'.*--local"):
+        grid.run_grid(grid.parse_grid(TWO_ORCA_CELLS), tmp_path)
+    spec = tmp_path / "two.json"
+    spec.write_text(json.dumps(TWO_ORCA_CELLS))
+    res = CliRunner().invoke(main, ["grid", str(spec), "--out", str(tmp_path / "o")])
+    assert res.exit_code != 0 and "colson[grid]" in res.output
+
+
+def test_ray_grid_matches_the_local_run(tmp_path):
+    pytest.importorskip("ray")
+    g = grid.parse_grid(TWO_ORCA_CELLS)
+    grid.run_grid(g, tmp_path / "local", local=True, echo=lambda s: None)
+    summary = grid.run_grid(g, tmp_path / "ray", num_cpus=1, echo=lambda s: None)
+    assert not summary.failed and sorted(summary.ran) == sorted(_names(g))
+    for name in _names(g):
+        a, b = (json.loads((tmp_path / d / f"{name}.json").read_text()) for d in ("local", "ray"))
+        assert {k: a[k] for k in CORE_KEYS if k != "episodes_per_s"} == \
+            {k: b[k] for k in CORE_KEYS if k != "episodes_per_s"}
+        assert a["config"] == b["config"]
