@@ -80,6 +80,43 @@ def test_train_cells_are_named_by_the_config_content(tmp_path):
     assert grid.result_path(one.cells[0], tmp_path).parent == tmp_path / "train"
 
 
+def test_train_cells_write_a_summary_and_a_training_curve_and_resume_a_started_run(tmp_path, monkeypatch):
+    from colson import api
+
+    calls = []
+
+    def fake_train(algo, config_path=None, seed=0, episodes=None, out=None, resume_dir=None, progress=True):
+        calls.append((algo, seed, episodes, resume_dir))
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "progress.csv").write_text("episodes,success_rate\n8,0.5\n")
+        (out / "best.safetensors").write_bytes(b"")
+        return out / "best.safetensors"
+
+    monkeypatch.setattr(api, "train", fake_train)
+    g = grid.parse_grid({"mode": "train", "methods": "qsm-a", "seeds": [0, 1], "train_episodes": 8})
+    run1 = grid.train_run_dir(g.cells[1], tmp_path)
+    assert run1 == tmp_path / "runs" / "qsm-a-seed1"
+    run1.mkdir(parents=True)
+    (run1 / "last.safetensors").write_bytes(b"")  # an interrupted run
+    summary = grid.run_grid(g, tmp_path, local=True, echo=lambda s: None)
+    assert not summary.failed
+    assert calls == [("qsm-a", 0, 8, None), ("qsm-a", 1, 8, run1)]
+    for cell in g.cells:
+        res = json.loads((tmp_path / "train" / f"{cell.name}.json").read_text())
+        assert res["policy"].endswith("best.safetensors") and res["command"] == cell.command(tmp_path)
+        assert f"--out {grid.train_run_dir(cell, tmp_path)}" in res["command"]
+        assert (tmp_path / f"{cell.name}.csv").read_text().startswith("episodes,success_rate")
+    assert not list(tmp_path.glob("*.json"))  # the top level stays eval results only, for colson report
+
+    def interrupted(algo, out=None, **kw):
+        return out / "last.safetensors"  # what training returns when stopped by a signal
+
+    monkeypatch.setattr(api, "train", interrupted)
+    g = grid.parse_grid({"mode": "train", "methods": "qsm", "seeds": 0})
+    summary = grid.run_grid(g, tmp_path, local=True, echo=lambda s: None)
+    assert "interrupted" in summary.failed[g.cells[0].name] and not grid.result_path(g.cells[0], tmp_path).exists()
+
+
 def test_resume_runs_only_the_cells_without_a_result(tmp_path, monkeypatch):
     g = grid.parse_grid({**TWO_ORCA_CELLS, "human_models": ["orca", "sf"]})
     done = g.cells[1]

@@ -30,10 +30,11 @@ ORCA and constant_velocity are deterministic: they get one cell whatever `seeds`
 variant (guidance steers diffusion policies only).
 
 Train spec: `mode: train`, `methods` are algorithms (qsm, qsm-a), with `seeds`, `config` (a TrainConfig YAML,
-default the shipped preset), `train_episodes` and `cpus_per_cell`. A cell trains into OUT_DIR/runs/<name>/
+default the shipped preset), `train_episodes` and `cpus_per_cell`. A cell trains into OUT_DIR/runs/ALGO-seedN/
 (resuming from its last checkpoint when one is there), writes its summary to OUT_DIR/train/<name>.json and
-copies its progress log to OUT_DIR/<name>.csv, which `colson report` draws as a training curve. On a cluster
-OUT_DIR must be on a filesystem that every node shares.
+copies its progress log to OUT_DIR/<name>.csv, which `colson report` draws as a training curve. An eval grid
+then points at the results as {method: QSM-A, policy: "OUT_DIR/runs/qsm-a-seed{seed}/best.safetensors"}. On a
+cluster OUT_DIR must be on a filesystem that every node shares.
 """
 
 from __future__ import annotations
@@ -112,10 +113,12 @@ class Cell:
                 parts.append("g-" + "+".join(self.guidance))
         return "_".join(_slug(p) for p in parts) + "_" + digest
 
-    def command(self) -> str:
-        """The single `colson` command that reproduces this cell."""
+    def command(self, out_dir: str | os.PathLike | None = None) -> str:
+        """The single `colson` command that reproduces this cell (a train cell's run folder under `out_dir`)."""
         if self.mode == "train":
             args = ["colson", "train", "--algo", self.policy, "--seed", str(self.seed)]
+            if out_dir is not None:
+                args += ["--out", str(train_run_dir(self, out_dir))]
             if self.config:
                 args += ["--config", self.config]
             if self.train_episodes is not None:
@@ -344,6 +347,13 @@ def result_path(cell: Cell, out_dir: str | os.PathLike) -> Path:
     return (out / "train" if cell.mode == "train" else out) / f"{cell.name}.json"
 
 
+def train_run_dir(cell: Cell, out_dir: str | os.PathLike) -> Path:
+    """OUT_DIR/runs/ALGO-seedSEED, the name `colson train` uses, so that an eval grid can point at
+    OUT_DIR/runs/ALGO-seed{seed}/best.safetensors. A changed config finds the old run there and fails to resume
+    it (the configs differ) rather than overwriting it."""
+    return Path(out_dir) / "runs" / f"{cell.policy}-seed{cell.seed}"
+
+
 def run_cell(cell: Cell, grid: Grid, out_dir: str) -> dict:
     """Run one cell in this process and return its result object (the caller writes it).
 
@@ -355,13 +365,15 @@ def run_cell(cell: Cell, grid: Grid, out_dir: str) -> dict:
         result, _ = api.evaluate(_eval_spec(cell, grid), progress=False)
         result["config"]["command"] = cell.command()  # not this worker's argv
         return result
-    run_dir = Path(out_dir) / "runs" / cell.name
+    run_dir = train_run_dir(cell, out_dir)
     resume = (run_dir / "last.safetensors").is_file()
     best = api.train(cell.policy, config_path=cell.config, seed=cell.seed, episodes=cell.train_episodes,
                      out=run_dir, resume_dir=run_dir if resume else None, progress=False)
+    if Path(best).name != "best.safetensors":  # training stops early on SIGINT/SIGTERM, returning last.*
+        raise RuntimeError(f"training was interrupted ({best} written); run the grid again to resume it")
     progress = run_dir / "progress.csv"
     return {"mode": "train", "algo": cell.policy, "seed": cell.seed, "run_dir": str(run_dir), "policy": str(best),
-            "resumed": resume, "command": cell.command(), "cell": asdict(cell),
+            "resumed": resume, "command": cell.command(out_dir), "cell": asdict(cell),
             "_progress_csv": progress.read_text() if progress.is_file() else None}
 
 
@@ -494,4 +506,4 @@ def format_summary(grid: Grid, summary: GridSummary) -> str:
 
 
 __all__ = ["Cell", "Grid", "GridError", "GridSummary", "parse_grid", "load_grid", "run_grid", "run_cell",
-           "result_path", "format_summary"]
+           "result_path", "train_run_dir", "format_summary"]

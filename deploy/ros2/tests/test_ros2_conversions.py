@@ -1,7 +1,9 @@
 """Message conversions, without ROS: plain stand-ins with the messages' attribute layout."""
 
 import math
+import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace as NS
 
 import numpy as np
@@ -23,10 +25,12 @@ def _twist():
     return NS(linear=NS(x=9.0, y=9.0, z=9.0), angular=NS(x=9.0, y=9.0, z=9.0))
 
 
-def test_conversions_import_no_ros():
-    assert "rclpy" not in sys.modules or "colson_ros2.node" in sys.modules
-    src = open(cv.__file__).read()
-    assert "import rclpy" not in src and "_msgs" not in src.split('"""', 2)[2]
+def test_conversions_and_navigator_load_no_ros():
+    pkg = str(Path(cv.__file__).resolve().parents[1])
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import colson_ros2.conversions, colson_ros2.navigator; "
+            "print(sorted(m for m in sys.modules if m.startswith('rcl') or m.endswith('_msgs')))")
+    out = subprocess.run([sys.executable, "-c", code, pkg], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 @pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5, math.pi])

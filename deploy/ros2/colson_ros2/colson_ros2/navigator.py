@@ -185,7 +185,7 @@ class Navigator:
             now: receipt time (s), for staleness.
             stamp: the message's own time (s) if set; differences of stamps are truer than of receipt times.
         """
-        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        positions = np.array(positions, dtype=np.float64).reshape(-1, 2)  # a copy: callers may reuse buffers
         clock = now if stamp is None else stamp
         if self._ped_clock is not None:
             dt = clock - self._ped_clock
@@ -199,18 +199,18 @@ class Navigator:
 
     def set_goal(self, goal) -> None:
         """A goal (2,), world frame; the same goal again changes nothing (publishers may repeat it)."""
-        goal = np.asarray(goal, dtype=np.float64).reshape(2)
+        goal = np.array(goal, dtype=np.float64).reshape(2)
         if self._goal is not None and np.allclose(goal, self._goal, rtol=0, atol=1e-6):
             return
         self._goal, self._angle, self._reached = goal, None, False
 
     def set_walls(self, segments) -> None:
         """Static wall segments (S, 2, 2), world frame."""
-        self._walls = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
+        self._walls = np.array(segments, dtype=np.float64).reshape(-1, 2, 2)
 
     def update_companion(self, position, now: float) -> None:
         """Latest position (2,) of the pedestrian to accompany, world frame."""
-        self._target, self._target_t = np.asarray(position, dtype=np.float64).reshape(2), now
+        self._target, self._target_t = np.array(position, dtype=np.float64).reshape(2), now
 
     def status(self, now: float) -> str:
         """Why the robot would stop now ("ok" when it would not)."""
