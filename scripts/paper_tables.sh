@@ -2,13 +2,19 @@
 # Tables I-IV and the success-vs-pedestrians figure for the shipped policies (plus the ORCA rows from
 # scripts/orca_reference.sh), 500 test cases per cell, then `colson report`.
 #   bash scripts/paper_tables.sh [RESULTS_DIR] [POLICIES...]      default: docs/results qsm-a qsm
+# Guidance weights (chosen on the val split by scripts/select_guidance.sh): WALL_WEIGHT, COMPANION_WEIGHT.
+# TABLES=circle runs only Tables I-II and the figure; TABLES=guidance only Tables III-IV.
 set -euo pipefail
 out=${1:-docs/results}
 shift || true
 policies=${*:-qsm-a qsm}
 mkdir -p "$out"
+wall=${WALL_WEIGHT:-1}
+companion=${COMPANION_WEIGHT:-1}
+tables=${TABLES:-all}
 label() { case "$1" in qsm-a) echo "QSM-A";; qsm) echo "QSM";; *) echo "$1";; esac; }
 for p in $policies; do
+  [ "$tables" = guidance ] && break
   m=$(label "$p")
   for model in orca sf; do
     for vis in visible invisible; do
@@ -22,12 +28,14 @@ for p in $policies; do
 done
 # Tables III and IV: the main policy, trained without walls and without a companion objective
 main=${policies%% *}
+if [ "$tables" != circle ]; then
 colson eval --policy "$main" --method "w/o guidance" --scenario corridor --episodes 500 --no-progress \
   --json "$out/$main-corridor.json" > /dev/null
-colson eval --policy "$main" --method "w/ guidance" --scenario corridor --guidance wall --episodes 500 \
+colson eval --policy "$main" --method "w/ guidance" --scenario corridor --guidance "wall:$wall" --episodes 500 \
   --no-progress --json "$out/$main-corridor-wall.json" > /dev/null
 colson eval --policy "$main" --method "w/o guidance" --scenario companion --episodes 500 --no-progress \
   --json "$out/$main-companion.json" > /dev/null
-colson eval --policy "$main" --method "w/ guidance" --scenario companion --guidance companion --episodes 500 \
+colson eval --policy "$main" --method "w/ guidance" --scenario companion --guidance "companion:$companion" --episodes 500 \
   --no-progress --json "$out/$main-companion-guided.json" > /dev/null
+fi
 colson report "$out"

@@ -23,7 +23,7 @@ from colson.io import atomic_write_json, atomic_write_text
 from colson.sim.state import SPLIT_SIZE, SPLITS, SimParams
 
 BUILTIN_POLICIES = {"orca": OrcaRobot, "constant_velocity": ConstantVelocityRobot}
-DEFAULT_POLICY = "orca"
+DEFAULT_POLICY = "qsm-a"
 
 
 @dataclass

@@ -128,3 +128,16 @@ def test_variable_crowd_size_is_masked():
         crowd.step(single, crowd.orca_actions(single))
     np.testing.assert_array_equal(state.human_pos[0, :3], single.human_pos[0])
     np.testing.assert_array_equal(state.human_pos[0, 3:], 0.0)
+
+
+def test_companion_target_walks_at_its_own_speed():
+    p = SimParams(scenario="companion")
+    env = BatchedCrowdEnv(p, 4, split="test")
+    env.reset()
+    assert (env.state.human_speed[:, 0] == p.companion_target_speed).all()
+    assert (env.state.human_speed[:, 1:] == p.human_v_pref).all()
+    top = 0.0
+    for _ in range(12):
+        env.step(np.zeros((4, 2)))
+        top = max(top, float(np.linalg.norm(env.state.human_vel[:, 0], axis=1).max()))
+    assert 0.5 < top <= p.companion_target_speed + 1e-6

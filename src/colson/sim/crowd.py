@@ -74,7 +74,7 @@ class Crowd:
             robot_pos=np.zeros((B, 2)), robot_vel=np.zeros((B, 2)),
             robot_theta=np.full(B, math.pi / 2), robot_goal=np.zeros((B, 2)),
             human_pos=np.zeros((B, N, 2)), human_vel=np.zeros((B, N, 2)), human_goal=np.zeros((B, N, 2)),
-            human_mask=np.zeros((B, N), bool), time=np.zeros(B), case=np.asarray(cases, np.int64).copy(),
+            human_mask=np.zeros((B, N), bool), human_speed=np.zeros((B, N)), time=np.zeros(B), case=np.asarray(cases, np.int64).copy(),
             target=np.full(B, -1, np.int64), target_prev_pos=np.full((B, 2), np.nan))
         for b, e in enumerate(episodes):
             write_episode(state, b, e)
@@ -102,7 +102,7 @@ class Crowd:
         new_hvel = np.empty_like(state.human_vel)
         args = (state.human_pos, state.human_vel, state.human_goal, state.human_mask, state.robot_pos,
                 state.robot_vel, state.robot_goal, p.robot_visible, p.human_model == "sf", p.human_radius,
-                p.robot_radius, p.human_v_pref, *self._orca, p.dt, *self._obst, self.segments, *self._sf)
+                p.robot_radius, state.human_speed, *self._orca, p.dt, *self._obst, self.segments, *self._sf)
         threads = numba.get_num_threads()
         if B >= PARALLEL_MIN_BATCH and threads > 1:
             kernels.human_velocities_parallel(*args, threads, new_hvel)
@@ -170,6 +170,8 @@ def write_episode(state: CrowdState, b: int, e: Episode) -> None:
     state.human_pos[b, :n] = e.human_pos
     state.human_goal[b, :n] = e.human_goal
     state.human_mask[b, :n] = True
+    state.human_speed[b] = 0.0
+    state.human_speed[b, :n] = e.human_speed
     state.time[b] = 0.0
     state.target[b] = e.target
     state.target_prev_pos[b] = e.human_pos[e.target] if e.target >= 0 else np.nan

@@ -119,7 +119,7 @@ def robot_velocity(actions, theta, holonomic, vel_out, theta_out):
 
 @njit(cache=True)
 def _human_velocities_rows(b0, b1, human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel,
-                           robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_v_pref,
+                           robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_speed,
                      radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
                      obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments,
                      sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h,
@@ -130,6 +130,7 @@ def _human_velocities_rows(b0, b1, human_pos, human_vel, human_goal, human_mask,
     vel = np.empty((N + 1, 2))
     goal = np.empty((N + 1, 2))
     rad = np.empty(N + 1)
+    spd = np.empty(N + 1)
     idx = np.empty(N + 1, np.int64)
     res = np.empty((N + 1, 2))
     size = obst_point.shape[0] + max_neighbors
@@ -144,6 +145,7 @@ def _human_velocities_rows(b0, b1, human_pos, human_vel, human_goal, human_mask,
                 vel[m, 0], vel[m, 1] = human_vel[b, i, 0], human_vel[b, i, 1]
                 goal[m, 0], goal[m, 1] = human_goal[b, i, 0], human_goal[b, i, 1]
                 rad[m] = human_radius + radius_margin
+                spd[m] = human_speed[b, i]
                 idx[m] = i
                 m += 1
             else:
@@ -168,7 +170,7 @@ def _human_velocities_rows(b0, b1, human_pos, human_vel, human_goal, human_mask,
                 if sp > 1.0:
                     gx /= sp
                     gy /= sp
-                vx, vy = orca_velocity(k, pos, vel, rad, m, gx, gy, human_v_pref, obst_point, obst_dir,
+                vx, vy = orca_velocity(k, pos, vel, rad, m, gx, gy, spd[k], obst_point, obst_dir,
                                        obst_next, obst_prev, obst_convex, obst_tree, neighbor_dist,
                                        max_neighbors, time_horizon, time_horizon_obst, dt, work_lines,
                                        work_idx, work_dist)
@@ -181,7 +183,7 @@ def _human_velocities_rows(b0, b1, human_pos, human_vel, human_goal, human_mask,
 
 @njit(cache=True)
 def human_velocities(human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel, robot_goal,
-                     robot_visible, use_sf, human_radius, robot_radius, human_v_pref,
+                     robot_visible, use_sf, human_radius, robot_radius, human_speed,
                      radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
                      obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments,
                      sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h,
@@ -189,14 +191,19 @@ def human_velocities(human_pos, human_vel, human_goal, human_mask, robot_pos, ro
     """New pedestrian velocities (B, N, 2) from the state at the start of the step.
 
     Agents are the pedestrians in index order, then the robot when it is visible (for ORCA the order only
-    breaks ties; for social force it is the spec's summation order). The robot enters with its last velocity.
+    breaks ties; for social force it is the model's summation order). The robot enters with its last velocity.
+    `human_speed` (B, N) is each pedestrian's ORCA maximum speed (v_pref; the companion target walks slower).
     """
-    _human_velocities_rows(0, human_pos.shape[0], human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel, robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_v_pref, radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments, sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, out)
+    _human_velocities_rows(0, human_pos.shape[0], human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel,
+                           robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_speed, radius_margin,
+                           neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, obst_point, obst_dir,
+                           obst_next, obst_prev, obst_convex, obst_tree, segments, sf_tau, sf_u0, sf_v0, sf_sigma,
+                           sf_cap, sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, out)
 
 
 @njit(cache=True, parallel=True)
 def human_velocities_parallel(human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel, robot_goal,
-                              robot_visible, use_sf, human_radius, robot_radius, human_v_pref,
+                              robot_visible, use_sf, human_radius, robot_radius, human_speed,
                               radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
                               obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments,
                               sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h,
@@ -205,7 +212,11 @@ def human_velocities_parallel(human_pos, human_vel, human_goal, human_mask, robo
     B = human_pos.shape[0]
     chunks = max(1, min(B, num_chunks))
     for c in numba.prange(chunks):
-        _human_velocities_rows(c * B // chunks, (c + 1) * B // chunks, human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel, robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_v_pref, radius_margin, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, segments, sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, out)
+        _human_velocities_rows(c * B // chunks, (c + 1) * B // chunks, human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel,
+                               robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_speed, radius_margin,
+                               neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, obst_point, obst_dir,
+                               obst_next, obst_prev, obst_convex, obst_tree, segments, sf_tau, sf_u0, sf_v0, sf_sigma,
+                               sf_cap, sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, out)
 
 
 @njit(cache=True)

@@ -28,6 +28,7 @@ class Episode:
     robot_goal: np.ndarray  # (2,)
     human_pos: np.ndarray  # (N, 2)
     human_goal: np.ndarray  # (N, 2)
+    human_speed: np.ndarray  # (N,) preferred speeds (m/s)
     target: int = -1
 
 
@@ -161,7 +162,10 @@ def generate(params: SimParams, split: str, case: int) -> Episode:
         _corridor(_legacy(seed), params, pos, goal)
     elif params.scenario == "companion":
         target = _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal)
-    return Episode(robot_pos, robot_goal, pos, goal, target)
+    speed = np.full(n, params.human_v_pref)
+    if target >= 0:
+        speed[target] = params.companion_target_speed
+    return Episode(robot_pos, robot_goal, pos, goal, speed, target)
 
 
 def _corridor(rs: np.random.RandomState, params: SimParams, pos: np.ndarray, goal: np.ndarray) -> None:
@@ -180,14 +184,14 @@ def _corridor(rs: np.random.RandomState, params: SimParams, pos: np.ndarray, goa
 
 
 def _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal) -> int:
-    """Pedestrian 0 is the target: it starts just ahead of the robot and walks broadly along its route.
-
-    The other pedestrians are the circle-crossing case of the same seed; the target draws from a second stream.
+    """Pedestrian 0 is the target: it starts just ahead of the robot and walks, slower, along its route to a point
+    beyond the robot's goal. The other pedestrians are the circle-crossing case of the same seed; the target
+    draws from a second stream.
     """
     rs = _legacy((seed + 2**31) % 2**32)
     r = params.circle_radius
-    pos[0] = (rs.uniform(-0.8, 0.8), -r + rs.uniform(0.9, 1.3))
-    goal[0] = (rs.uniform(-1.0, 1.0), r + rs.uniform(0.0, 0.5))
+    pos[0] = (rs.uniform(-0.4, 0.4), -r + rs.uniform(0.7, 0.9))
+    goal[0] = (rs.uniform(-0.4, 0.4), r + rs.uniform(0.8, 1.2))
     others_pos = np.zeros((len(pos) - 1, 2))
     others_goal = np.zeros((len(pos) - 1, 2))
     if len(pos) > 1:

@@ -143,6 +143,9 @@ class SimParams:
     """Robot's maximum speed (m/s); actions are clipped radially to it."""
     human_v_pref: float = 1.0
     """Pedestrians' preferred speed (m/s)."""
+    companion_target_speed: float = 0.6
+    """Companion scenario: the target pedestrian's preferred speed (m/s), slower than the robot's, so that
+    accompanying it is a choice the robot has to make (ORCA pedestrians; social force uses one desired speed)."""
     max_rotation: float = math.pi / 4
     """Unicycle only: largest heading change per step (rad)."""
     discomfort_dist: float = 0.2
@@ -173,7 +176,8 @@ class SimParams:
         if not isinstance(self.robot_visible, bool):
             raise ValueError(f"robot_visible must be true or false; got {self.robot_visible!r}")
         _check_positive(self, ("dt", "time_limit", "circle_radius", "square_width", "corridor_width", "corridor_length", "robot_radius",
-                               "human_radius", "robot_v_pref", "human_v_pref", "max_rotation", "gamma"))
+                               "human_radius", "robot_v_pref", "human_v_pref", "companion_target_speed", "max_rotation",
+                               "gamma"))
         _check_positive(self, ("discomfort_dist", "discomfort_penalty_factor"), allow_zero=True)
         if self.time_limit <= 1.0:
             raise ValueError(f"time_limit must be > 1 s (the timeout fires at time_limit - 1); got {self.time_limit}")
@@ -276,6 +280,8 @@ class CrowdState:
     """(B, N, 2) float64."""
     human_mask: np.ndarray
     """(B, N) bool: which slots hold a pedestrian."""
+    human_speed: np.ndarray
+    """(B, N) float64 preferred (ORCA maximum) speed of each pedestrian (m/s)."""
     time: np.ndarray
     """(B,) float64 episode time (s)."""
     case: np.ndarray
