@@ -29,13 +29,13 @@ done
 # Tables III and IV: the main policy, trained without walls and without a companion objective
 main=${policies%% *}
 if [ "$tables" != circle ]; then
-colson eval --policy "$main" --method "w/o guidance" --scenario corridor --episodes 500 --no-progress \
+colson eval --policy "$main" --method "$(label "$main")" --scenario corridor --episodes 500 --no-progress \
   --json "$out/$main-corridor.json" > /dev/null
-colson eval --policy "$main" --method "w/ guidance" --scenario corridor --guidance "wall:$wall" --episodes 500 \
+colson eval --policy "$main" --method "$(label "$main")" --scenario corridor --guidance "wall:$wall" --episodes 500 \
   --no-progress --json "$out/$main-corridor-wall.json" > /dev/null
-colson eval --policy "$main" --method "w/o guidance" --scenario companion --episodes 500 --no-progress \
+colson eval --policy "$main" --method "$(label "$main")" --scenario companion --episodes 500 --no-progress \
   --json "$out/$main-companion.json" > /dev/null
-colson eval --policy "$main" --method "w/ guidance" --scenario companion --guidance "companion:$companion" --episodes 500 \
+colson eval --policy "$main" --method "$(label "$main")" --scenario companion --guidance "companion:$companion" --episodes 500 \
   --no-progress --json "$out/$main-companion-guided.json" > /dev/null
 fi
 colson report "$out"
