@@ -177,7 +177,7 @@ def format_table(result: dict) -> str:
     for k, v in result.items():
         if k == "config":
             continue
-        if v is None:
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
             text = "n/a"
         elif k.endswith("_rate"):
             text = f"{100 * v:.2f} %"
