@@ -5,8 +5,6 @@ Definitions (units, conventions and why) are in docs/METRICS.md. Rates are fract
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from colson.eval.records import EpisodeRecord
@@ -71,8 +69,3 @@ def aggregate(records: list[EpisodeRecord], time_limit: float, wall_seconds: flo
         "episodes_per_s": (n / wall_seconds) if wall_seconds else None,
     }
     return out
-
-
-def finite(x):
-    """JSON-safe float: None for NaN or infinity."""
-    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else x

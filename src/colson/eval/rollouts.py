@@ -7,7 +7,6 @@ case is played exactly once. Stochastic policies draw their noise from one gener
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -18,7 +17,7 @@ import numpy as np
 from colson.eval.records import EpisodeRecord
 from colson.sim.crowd import Crowd, take
 from colson.sim.scenarios import generate
-from colson.sim.state import CollisionKind, CrowdState, Observation, Outcome, SimParams
+from colson.sim.state import CrowdState, Observation, Outcome, SimParams
 
 
 class RobotPolicy(Protocol):
@@ -149,13 +148,3 @@ def _worker(policy_factory, params, cases, split, batch_size, seed):
 
     numba.set_num_threads(1)  # one process per core already
     return run_episodes(policy_factory(), params, cases, split, batch_size, seed)
-
-
-def collision_counts(records: list[EpisodeRecord]) -> tuple[int, int]:
-    human = sum(r.outcome == Outcome.COLLISION and r.collision_kind == CollisionKind.HUMAN for r in records)
-    wall = sum(r.outcome == Outcome.COLLISION and r.collision_kind == CollisionKind.WALL for r in records)
-    return human, wall
-
-
-def finite_or_none(x: float):
-    return None if x is None or not math.isfinite(x) else float(x)

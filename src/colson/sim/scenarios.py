@@ -136,11 +136,6 @@ def _legacy(seed: int) -> np.random.RandomState:
     return _RNG
 
 
-def _legacy(seed: int) -> np.random.RandomState:
-    _RNG.seed(seed)
-    return _RNG
-
-
 def generate(params: SimParams, split: str, case: int) -> Episode:
     """Generate case `case` of `split` for the scenario in `params`."""
     seed = case_seed(split, case)
