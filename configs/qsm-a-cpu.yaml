@@ -12,7 +12,7 @@ sim:
   circle_radius: 4.0
   square_width: 20.0
   corridor_width: 2.0
-  corridor_length: 6.0
+  corridor_length: 12.0
   robot_radius: 0.3
   human_radius: 0.3
   robot_v_pref: 1.0

@@ -133,7 +133,7 @@ class SimParams:
     """Side (m) of the square-crossing square (RGL's value)."""
     corridor_width: float = 2.0
     """Corridor scenario: distance (m) between the inner wall faces."""
-    corridor_length: float = 6.0
+    corridor_length: float = 12.0
     """Corridor scenario: length (m) of the walls, centred on the robot's route."""
     robot_radius: float = 0.3
     """Robot radius (m)."""
