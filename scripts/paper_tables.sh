@@ -20,8 +20,9 @@ for p in $policies; do
     for vis in visible invisible; do
       for n in 5 10 15 20; do
         [ "$model" = sf ] && [ "$n" != 5 ] && continue   # the figure is drawn for ORCA pedestrians
-        colson eval --policy "$p" --method "$m" --human-model "$model" --"$vis" --humans "$n" --episodes 500 \
-          --no-progress --json "$out/$p-$model-$vis-n$n.json" > /dev/null
+        # the shipped policies are training seed 0; scripts/seed_tables.sh adds further seeds
+        colson eval --policy "$p" --method "$m" --train-seed 0 --human-model "$model" --"$vis" --humans "$n" \
+          --episodes 500 --no-progress --json "$out/$p-seed0-$model-$vis-n$n.json" > /dev/null
       done
     done
   done
