@@ -146,6 +146,16 @@ def companion_cost(robot_pos, target_prev_pos, dt: float, v_pref: float) -> Cost
     return cost_fn
 
 
+def check_term(name: str, weight) -> tuple[str, float]:
+    """Validate one (name, weight) guidance term; returns it with the weight as a float."""
+    weight = float(weight)
+    if name not in GUIDANCE_NAMES:
+        raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)}; got {name!r}")
+    if not (np.isfinite(weight) and weight >= 0):
+        raise ValueError(f"guidance weight must be a finite number >= 0; got {weight!r} for {name!r}")
+    return name, weight
+
+
 def build_guidance(terms: Sequence[tuple[str, float]], obs: Observation, params: SimParams,
                    v_pref: float | None = None) -> list[GuidanceTerm]:
     """Turn parsed guidance terms into the sampler's (cost_fn, weight) list for one observation batch.
@@ -172,11 +182,7 @@ def build_guidance(terms: Sequence[tuple[str, float]], obs: Observation, params:
     v_pref = float(params.robot_v_pref if v_pref is None else v_pref)
     out: list[GuidanceTerm] = []
     for name, weight in terms:
-        weight = float(weight)
-        if name not in GUIDANCE_NAMES:
-            raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)}; got {name!r}")
-        if not (np.isfinite(weight) and weight >= 0):
-            raise ValueError(f"guidance weight must be a finite number >= 0; got {weight!r} for {name!r}")
+        name, weight = check_term(name, weight)
         if weight == 0:
             continue
         if name == "wall":

@@ -38,8 +38,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from colson.guidance import GUIDANCE_NAMES
-from colson.guidance.costs import build_guidance
+from colson.guidance.costs import build_guidance, check_term
 
 
 def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: int = 2) -> torch.Tensor:
@@ -71,15 +70,7 @@ class GuidedDiffusionRobot:
 
     def __init__(self, policy, terms: Sequence[tuple[str, float]] = (), name: str | None = None):
         self.policy = policy
-        checked = []
-        for term_name, weight in terms:
-            weight = float(weight)
-            if term_name not in GUIDANCE_NAMES:
-                raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)}; got {term_name!r}")
-            if not (np.isfinite(weight) and weight >= 0):
-                raise ValueError(f"guidance weight must be a finite number >= 0; got {weight!r} for {term_name!r}")
-            checked.append((term_name, weight))
-        self.terms = tuple(checked)
+        self.terms = tuple(check_term(term_name, weight) for term_name, weight in terms)
         self.name = name or getattr(policy, "name", "diffusion")
 
     def act(self, obs, state, crowd, rngs: Sequence[np.random.Generator]) -> np.ndarray:
