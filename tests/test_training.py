@@ -1,4 +1,5 @@
 import csv
+import dataclasses
 import json
 import os
 import signal
@@ -16,6 +17,7 @@ import colson
 from colson import training
 from colson.algos.qsm import QSMConfig
 from colson.config import TrainConfig, to_yaml
+from colson.io import folder_lock
 from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
 from colson.nets.gnn import GNNConfig
@@ -116,3 +118,37 @@ def test_resume_after_a_kill_continues_the_same_run(reference_run, tmp_path, sig
 def test_refuses_to_overwrite_a_run(reference_run):
     with pytest.raises(FileExistsError):
         training.train(TINY, reference_run[0], progress=False)
+
+
+def test_extending_a_finished_run_equals_the_longer_run(tmp_path):
+    cfg = dataclasses.replace(TINY, checkpoint_every_episodes=10)  # old end (20) on both intervals
+    training.train(dataclasses.replace(cfg, num_episodes=20), tmp_path / "short", progress=False)
+    with pytest.raises(ValueError, match="episodes must be at least the run's num_episodes"):
+        training.train(training.load_run_config(tmp_path / "short"), tmp_path / "short", resume=True,
+                       progress=False, extend_to=10)
+    training.train(training.load_run_config(tmp_path / "short"), tmp_path / "short", resume=True, progress=False,
+                   extend_to=cfg.num_episodes)
+    assert training.load_run_config(tmp_path / "short") == cfg
+    training.train(cfg, tmp_path / "long", progress=False)
+    _assert_same_final_state(tmp_path / "long", tmp_path / "short")
+
+
+def test_a_run_folder_in_use_is_refused(tmp_path):
+    with folder_lock(tmp_path):
+        with pytest.raises(RuntimeError, match=f"in use by another process \\(pid {os.getpid()}\\)"):
+            training.train(TINY, tmp_path, progress=False)
+    assert not (tmp_path / "config.yaml").exists()
+
+
+def test_env_snapshots_from_before_per_pedestrian_speeds_restore_at_v_pref():
+    from colson.sim.env import BatchedCrowdEnv
+
+    env = BatchedCrowdEnv(TINY.sim, 3, seed=0)
+    env.reset()
+    saved = training.env_state(env, np.arange(3))
+    del saved["crowd.human_speed"]
+    fresh = BatchedCrowdEnv(TINY.sim, 3, seed=1)
+    fresh.reset()
+    training.restore_env(fresh, saved)
+    assert np.array_equal(fresh.state.human_pos, env.state.human_pos)
+    assert np.all(fresh.state.human_speed == TINY.sim.human_v_pref)

@@ -231,13 +231,13 @@ def report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
 
 def train(algo: str, config_path=None, seed: int = 0, episodes: int | None = None, out=None, resume_dir=None,
           progress: bool = True) -> Path:
-    """Train QSM or QSM-A from a YAML config (or the shipped one), or resume a run folder."""
+    """Train QSM or QSM-A from a YAML config (or the shipped one), or resume a run folder (with `episodes`: extend it)."""
     from colson import config as cfgmod
     from colson import training
 
     if resume_dir is not None:
         run = Path(resume_dir)
-        return training.train(training.load_run_config(run), run, resume=True, progress=progress)
+        return training.train(training.load_run_config(run), run, resume=True, progress=progress, extend_to=episodes)
     cfg = cfgmod.load_train_config(algo, config_path)
     cfg = cfgmod.with_overrides(cfg, seed=seed, episodes=episodes)
     run = Path(out) if out else Path("runs") / f"{algo}-seed{seed}"

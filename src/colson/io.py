@@ -1,7 +1,10 @@
-"""Atomic file writes: a crash or kill mid-write never leaves a truncated result or checkpoint behind."""
+"""Atomic file writes (a crash or kill mid-write never leaves a truncated result or checkpoint behind) and a
+folder lock (two processes never write one run folder)."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import tempfile
@@ -32,3 +35,26 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 def atomic_write_json(path: str | os.PathLike, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | os.PathLike):
+    """Hold an exclusive lock on `folder` (its .lock file) for the duration, or fail at once if another process
+    holds it. The kernel drops the lock when its holder dies, SIGKILL included, so no stale lock is left behind.
+    """
+    path = Path(folder) / ".lock"
+    with open(path, "a+") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "unknown"
+            raise RuntimeError(f"{folder} is in use by another process (pid {holder}); wait for it or stop it")
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)

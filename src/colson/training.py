@@ -28,7 +28,7 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +39,7 @@ from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, make
                                  returns_to_go, transition_columns, velocity_to_action)
 from colson.algos.qsm import QSM
 from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
+from colson.io import atomic_write_text, folder_lock
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
 
@@ -84,6 +85,23 @@ def load_run_config(run_dir: str | Path) -> TrainConfig:
     return from_yaml(path, TrainConfig)
 
 
+def extend_run(run_dir: str | Path, episodes: int) -> TrainConfig:
+    """Raise a run's episode budget so that `train(..., resume=True)` continues past its old end.
+
+    Only `num_episodes` changes: QSM-A's annealing horizon stays, so alpha holds at its target for the new
+    episodes. When the old budget is a multiple of the checkpoint and validation intervals, the extended run equals
+    one started with the larger budget: checkpoints, validations and model selection fall on the same episodes.
+    """
+    cfg = load_run_config(run_dir)
+    if episodes < cfg.num_episodes:
+        raise ValueError(f"episodes must be at least the run's num_episodes ({cfg.num_episodes}); got {episodes}")
+    if episodes == cfg.num_episodes:
+        return cfg
+    cfg = replace(cfg, num_episodes=episodes)
+    atomic_write_text(Path(run_dir) / "config.yaml", to_yaml(cfg))
+    return cfg
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Environment snapshot (plain arrays, for exact resume)
 
@@ -99,7 +117,10 @@ def env_state(env: BatchedCrowdEnv, episode_ids: np.ndarray) -> dict[str, torch.
 
 
 def restore_env(env: BatchedCrowdEnv, saved: dict[str, torch.Tensor]) -> tuple[Observation, np.ndarray]:
-    env.state = CrowdState(**{f.name: saved[f"crowd.{f.name}"].numpy().copy() for f in fields(CrowdState)})
+    arrays = {f.name: saved[f"crowd.{f.name}"].numpy().copy() for f in fields(CrowdState) if f"crowd.{f.name}" in saved}
+    if "human_speed" not in arrays:  # checkpoints from before per-pedestrian speeds: everyone walked at v_pref
+        arrays["human_speed"] = np.full(arrays["human_pos"].shape[:2], env.params.human_v_pref)
+    env.state = CrowdState(**arrays)
     env.episode_return = saved["episode_return"].numpy().copy()
     env.episode_steps = saved["episode_steps"].numpy().copy()
     env._next = int(saved["next_case"])
@@ -262,7 +283,8 @@ def _warm_start_critic(algo: QSM, replay: ReplayBuffer, cfg: TrainConfig, rng: n
         algo.score_update(batch.obs, batch.action)
 
 
-def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> Path:
+def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
+          extend_to: int | None = None) -> Path:
     """Train QSM / QSM-A and keep the best actor by validation success.
 
     Args:
@@ -271,12 +293,23 @@ def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress:
             progress.csv, val.csv, tb/ (TensorBoard).
         resume: continue from out_dir/last.safetensors.
         progress: show a tqdm bar (episodes/s, recent success rate, alpha).
+        extend_to: with resume, first raise the run's episode budget to this (`extend_run`).
 
     Returns:
         out_dir/best.safetensors once training is done; out_dir/last.safetensors if interrupted by SIGINT or
         SIGTERM (after writing it).
     """
     out = Path(out_dir)
+    if resume and not out.is_dir():
+        raise FileNotFoundError(f"nothing to resume: {out} is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out):
+        if resume and extend_to is not None:
+            cfg = extend_run(out, extend_to)
+        return _train(cfg, out, resume, progress)
+
+
+def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
     last_path, best_path = out / "last.safetensors", out / "best.safetensors"
     if resume:
         saved_cfg = load_run_config(out)
@@ -287,7 +320,6 @@ def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress:
     else:
         if last_path.exists() or best_path.exists():
             raise FileExistsError(f"{out} already holds a run; resume it or choose another folder")
-        out.mkdir(parents=True, exist_ok=True)
         (out / "config.yaml").write_text(to_yaml(cfg))
     torch.set_num_threads(cfg.torch_threads)
 

@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from colson.nets.chain_kernel import CHAIN_KERNEL_MAX_BATCH, run_chain
 from colson.nets.gnn import CrowdGNN, GNNConfig
 from colson.nets.schedule import GuidanceTerm, Schedule, sample
 
@@ -177,11 +178,13 @@ class BoundNoiseNet:
     def __init__(self, net: NoiseNet, cond: torch.Tensor, schedule: Schedule):
         table = net.cached_time_table(schedule)
         bias = table.unsqueeze(1) + net.in_c(cond).unsqueeze(0)  # (K, B, H0)
+        self.bias = bias
         self.rows = bias.unbind(0)
         self.w_x = net.in_x.weight.t()  # (A, H0)
         self.hidden = [(layer.bias, layer.weight.t()) for layer in net.hidden]
         self.b_out, self.w_out = net.out.bias, net.out.weight.t()
         self.fast_x, self.fast_eps = schedule.fast_x.tolist(), schedule.fast_eps.tolist()
+        self.fast_x_t, self.fast_eps_t = schedule.fast_x, schedule.fast_eps
         self.offsets = (schedule.fast_eps.view(-1, 1, 1) * self.b_out.detach()).to(bias.dtype)  # (K, 1, A)
 
     def _features(self, x: torch.Tensor, j: int) -> torch.Tensor:
@@ -197,6 +200,16 @@ class BoundNoiseNet:
         """clip(fast_x x + fast_eps eps(x) + z, -1, 1), with z already holding offsets[j]."""
         base = torch.add(z, x, alpha=self.fast_x[j])
         return torch.addmm(base, self._features(x, j), self.w_out, alpha=self.fast_eps[j]).clamp_(-1.0, 1.0)
+
+    compiled_max_batch = CHAIN_KERNEL_MAX_BATCH
+    """Batches up to this size run the whole chain in one compiled call (`compiled_chain`)."""
+
+    def compiled_chain(self, x: torch.Tensor, z: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        """All fused steps in one numba call (`colson.nets.chain_kernel`); z (K, B, A) includes the offsets."""
+        np_ = lambda t: t.detach().numpy()  # noqa: E731
+        out = run_chain(np_(x), np_(self.bias), np_(self.w_x), [(np_(w), np_(b)) for b, w in self.hidden],
+                        np_(self.w_out), np_(self.fast_x_t), np_(self.fast_eps_t), np_(z), np_(steps))
+        return torch.from_numpy(out)
 
 
 class DiffusionActor(nn.Module):

@@ -20,9 +20,10 @@ SPLITS = ("train", "val", "test")
 
 # CrowdNav seeds: test case i uses RandomState(1000 + i); val uses 0.., train 2000... We keep test and val
 # exactly there and move train far away so the three ranges never overlap (CrowdNav's train range does
-# overlap its test range after 1000 episodes).
+# overlap its test range after 1000 episodes). Val holds seeds 0..999, all below the test range: CrowdNav's
+# 100 val cases are its first 100, and selecting a shipped policy gets 1000 cases to tell 98% from 99%.
 SPLIT_SEED_BASE = {"test": 1000, "val": 0, "train": 1_000_000}
-SPLIT_SIZE = {"test": 500, "val": 100, "train": 10**9}
+SPLIT_SIZE = {"test": 500, "val": 1000, "train": 10**9}
 
 
 class Outcome(IntEnum):
