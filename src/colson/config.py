@@ -17,7 +17,7 @@ from pathlib import Path
 import yaml
 
 from colson.algos.qsm import QSMConfig
-from colson.sim.state import SimParams
+from colson.sim.state import SPLIT_SIZE, SimParams
 
 ALGOS = ("qsm", "qsm-a")
 
@@ -232,8 +232,9 @@ class TrainConfig:
         upe = self.updates_per_episode
         if isinstance(upe, bool) or not isinstance(upe, (int, float)) or not math.isfinite(upe) or upe < 0:
             raise ValueError(f"updates_per_episode must be a finite number >= 0; got {upe!r}")
-        if self.val_episodes > 100:
-            raise ValueError(f"val_episodes must be <= 100 (the val split's size); got {self.val_episodes}")
+        if self.val_episodes > SPLIT_SIZE["val"]:
+            raise ValueError(f"val_episodes must be <= {SPLIT_SIZE['val']} (the val split's size); "
+                             f"got {self.val_episodes}")
 
 
 CPU_BUDGET = {

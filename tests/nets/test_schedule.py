@@ -97,3 +97,17 @@ def test_guidance_follows_the_gradient_through_the_network_to_x_k():
     assert cost(guided, 0).mean() < cost(plain, 0).mean()
     zero = sample(eps_fn, sched, (16, 2), noise=noise, guidance=[(cost, 0.0)])
     assert torch.allclose(zero, plain, atol=1e-5)
+
+
+def test_guided_step_hook_sees_every_step_and_changes_nothing():
+    sched = Schedule.vp(12)
+    noise = torch.randn(13, 3, 2, generator=torch.Generator().manual_seed(4))
+    eps_fn = _linear_eps(0.5)
+    cost = lambda x0, k: (x0 ** 2).sum(-1)  # noqa: E731
+    seen = []
+    hooked = sample(eps_fn, sched, (3, 2), noise=noise, guidance=[(cost, 1.0)],
+                    on_guided_step=lambda j, xk, x0, g: seen.append((j, xk.shape, x0.shape, g.shape)))
+    plain = sample(eps_fn, sched, (3, 2), noise=noise, guidance=[(cost, 1.0)])
+    assert torch.equal(hooked, plain)
+    assert [s[0] for s in seen] == list(range(11, -1, -1))
+    assert all(shape == (3, 2) for s in seen for shape in s[1:])

@@ -226,13 +226,14 @@ class DiffusionActor(nn.Module):
     def sample(self, robot: torch.Tensor, humans: torch.Tensor, mask: torch.Tensor, *,
                schedule: Schedule | None = None, generator: torch.Generator | None = None,
                noise: torch.Tensor | None = None, guidance: Sequence[GuidanceTerm] | None = None,
-               noise_scale: float = 1.0, return_x0_hats: bool = False):
+               noise_scale: float = 1.0, return_x0_hats: bool = False, on_guided_step=None):
         """Draw one action per state; the encoder runs once, not once per denoising step.
 
         Args:
             robot: (B, 5); humans: (B, N, 4); mask: (B, N) bool.
             schedule: defaults to the full T-step chain (a respaced one only for critic targets).
-            generator, noise, guidance, noise_scale, return_x0_hats: see `colson.nets.schedule.sample`.
+            generator, noise, guidance, noise_scale, return_x0_hats, on_guided_step: see
+                `colson.nets.schedule.sample`.
 
         Returns:
             (B, A) actions in [-1, 1] (and (K, B, A) x0_hats with `return_x0_hats`).
@@ -241,4 +242,5 @@ class DiffusionActor(nn.Module):
         cond = self.encoder(robot, humans, mask)  # (B, E)
         eps_fn = self.eps_net.bind(cond, schedule)
         return sample(eps_fn, schedule, (robot.shape[0], self.action_dim), noise=noise, generator=generator,
-                      guidance=guidance, noise_scale=noise_scale, return_x0_hats=return_x0_hats)
+                      guidance=guidance, noise_scale=noise_scale, return_x0_hats=return_x0_hats,
+                      on_guided_step=on_guided_step)

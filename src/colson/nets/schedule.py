@@ -127,7 +127,8 @@ EpsFn = Callable[[torch.Tensor, int], torch.Tensor]
 
 def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: torch.Tensor | None = None,
            generator: torch.Generator | None = None, guidance: Sequence[GuidanceTerm] | None = None,
-           noise_scale: float = 1.0, return_x0_hats: bool = False, dtype: torch.dtype = torch.float32):
+           noise_scale: float = 1.0, return_x0_hats: bool = False, dtype: torch.dtype = torch.float32,
+           on_guided_step: Callable[[int, torch.Tensor, torch.Tensor, torch.Tensor], None] | None = None):
     """Run the reverse chain from x_K ~ N(0, I) down to x_0.
 
     Args:
@@ -140,6 +141,8 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
         guidance: optional (cost_fn, weight) terms applied as step (S2).
         noise_scale: multiplies the per-step noise (1 = DDPM ancestral sampling, 0 = posterior-mean chain).
         return_x0_hats: also return each step's x0_hat (before guidance), in execution order.
+        on_guided_step: called at every guided step as f(j, x_k, x0_hat before (S2), grad_{x_k} sum w J), for
+            diagnostics (scripts/guidance_trace.py).
 
     Returns:
         (B, A) actions in [-1, 1], and with `return_x0_hats` a (K, B, A) tensor as well.
@@ -182,6 +185,8 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
                 for cost_fn, weight in guidance:
                     total = total + weight * cost_fn(x0_hat, j)
                 (grad,) = torch.autograd.grad(total.sum(), xk)
+                if on_guided_step is not None:
+                    on_guided_step(j, xk.detach(), x0_hat.detach(), grad)
                 x0_hat = x0_hat.detach() - float(schedule.sigmas[j]) * grad  # (S2)
             xk = xk.detach()
         else:
