@@ -7,6 +7,7 @@ Prints, for the shipped config (configs/qsm-a-cpu.yaml, the one that trained the
   * action sampling with the full 100-step chain: latency for one robot and actions/s for 256 environments at
     once, each beside a plain sampler measured in the same run (one environment at a time, the encoder and the
     whole noise network re-run at every step, explicit x0_hat arithmetic, autograd off but not inference mode);
+    the one-robot latency also beside the same cached chain on torch ops (colson.nets.chain_kernel's oracle);
   * the same sampling numbers for other noise-network widths and thread counts (why the shipped width is 2x128).
 
 Fixed seeds; warm-up excluded; the machine is shared, so the load average is printed with the numbers.
@@ -29,7 +30,7 @@ from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, obs_
                                  velocity_to_action)
 from colson.algos.qsm import QSM
 from colson.config import TrainConfig, from_yaml
-from colson.nets.denoiser import DenoiserConfig, DiffusionActor
+from colson.nets.denoiser import BoundNoiseNet, DenoiserConfig, DiffusionActor
 from colson.sim.env import BatchedCrowdEnv
 from colson.training import pin_torch_threads
 
@@ -69,6 +70,9 @@ def sampling(actor: DiffusionActor, obs, reps: int, plain_envs: int) -> dict:
             actor.sample(t.robot, t.humans, t.mask, generator=gen)
 
     lat_fast = _timeit(lambda: fast(t1), reps)
+    compiled, BoundNoiseNet.compiled_max_batch = BoundNoiseNet.compiled_max_batch, 0
+    lat_torch = _timeit(lambda: fast(t1), reps)  # the same cached chain on torch ops, without the compiled loop
+    BoundNoiseNet.compiled_max_batch = compiled
     lat_plain = _timeit(lambda: plain_sample(actor, t1.robot, t1.humans, t1.mask, gen), max(3, reps // 3))
     b256 = _timeit(lambda: fast(t256), max(3, reps // 4))
 
@@ -78,7 +82,7 @@ def sampling(actor: DiffusionActor, obs, reps: int, plain_envs: int) -> dict:
             plain_sample(actor, ti.robot, ti.humans, ti.mask, gen)
 
     per_env_plain = _timeit(plain_loop, 1) / plain_envs
-    return {"lat_fast_ms": 1e3 * lat_fast, "lat_plain_ms": 1e3 * lat_plain, "aps_fast": 256 / b256,
+    return {"lat_fast_ms": 1e3 * lat_fast, "lat_torch_ms": 1e3 * lat_torch, "lat_plain_ms": 1e3 * lat_plain, "aps_fast": 256 / b256,
             "aps_plain": 1.0 / per_env_plain}
 
 
@@ -142,7 +146,8 @@ def main() -> None:
 
     res = sampling(algo.actor, sample_obs, reps, plain_envs=4 if args.quick else 8)
     print(f"sample 1 robot, 100 steps: {res['lat_fast_ms']:.2f} ms = {res['lat_plain_ms'] / res['lat_fast_ms']:.1f}x "
-          f"faster than plain ({res['lat_plain_ms']:.2f} ms); target < 5 ms")
+          f"faster than plain ({res['lat_plain_ms']:.2f} ms), {res['lat_torch_ms'] / res['lat_fast_ms']:.1f}x the "
+          f"cached chain on torch ops ({res['lat_torch_ms']:.2f} ms); target < 5 ms")
     print(f"sample 256 envs, 100 steps: {res['aps_fast']:,.0f} actions/s = {res['aps_fast'] / res['aps_plain']:.1f}x "
           f"plain unbatched ({res['aps_plain']:,.0f} actions/s); target >= 3,000")
 
