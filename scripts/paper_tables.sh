@@ -13,16 +13,18 @@ wall=${WALL_WEIGHT:-1}
 companion=${COMPANION_WEIGHT:-1}
 tables=${TABLES:-all}
 label() { case "$1" in qsm-a) echo "QSM-A";; qsm) echo "QSM";; *) echo "$1";; esac; }
+train_seed() { python3 -c "import sys; from colson.policy import load_policy; print(load_policy(sys.argv[1]).config.seed)" "$1"; }
 for p in $policies; do
   [ "$tables" = guidance ] && break
   m=$(label "$p")
+  s=$(train_seed "$p")
   for model in orca sf; do
     for vis in visible invisible; do
       for n in 5 10 15 20; do
         [ "$model" = sf ] && [ "$n" != 5 ] && continue   # the figure is drawn for ORCA pedestrians
-        # the shipped policies are training seed 0; scripts/seed_tables.sh adds further seeds
-        colson eval --policy "$p" --method "$m" --train-seed 0 --human-model "$model" --"$vis" --humans "$n" \
-          --episodes 500 --no-progress --json "$out/$p-seed0-$model-$vis-n$n.json" > /dev/null
+        # labelled with the policy's own training seed; scripts/seed_tables.sh adds further seeds
+        colson eval --policy "$p" --method "$m" --human-model "$model" --"$vis" --humans "$n" \
+          --episodes 500 --no-progress --json "$out/$p-seed$s-$model-$vis-n$n.json" > /dev/null
       done
     done
   done

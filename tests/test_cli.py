@@ -63,3 +63,16 @@ def test_report_regenerates_orca_rows(tmp_path):
 def test_unknown_policy_lists_names():
     r = CliRunner().invoke(main, ["eval", "--policy", "no-such-policy", "--episodes", "2"])
     assert r.exit_code != 0 and "qsm-a" in r.output
+
+
+def test_results_carry_the_training_seed_of_the_policy(tmp_path):
+    from colson.policy import load_policy
+
+    seeds = []
+    for extra in ([], ["--train-seed", "7"]):
+        out = tmp_path / "r.json"
+        res = CliRunner().invoke(main, ["eval", "--policy", "qsm", "--episodes", "2", "--json", str(out),
+                                        "--no-progress", *extra])
+        assert res.exit_code == 0, res.output
+        seeds.append(json.loads(out.read_text())["config"]["seed"])
+    assert seeds == [load_policy("qsm").config.seed, 7]

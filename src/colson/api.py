@@ -53,7 +53,7 @@ class EvalSpec:
     method: str | None = None
     """Display name in reports (defaults to the policy name)."""
     train_seed: int | None = None
-    """Training seed of the evaluated policy, for multi-seed tables."""
+    """Training seed of the evaluated policy, for multi-seed tables (default: a trained policy's own)."""
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
@@ -111,7 +111,10 @@ def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 
 def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[EpisodeRecord]]:
     """Run an evaluation; returns (result object as written to JSON, episode records)."""
     factory = functools.partial(make_policy, spec.policy, tuple(spec.guidance), spec.torch_threads)
-    factory()  # fail early, in this process, on a bad policy name or checkpoint
+    robot = factory()  # fail early, in this process, on a bad policy name or checkpoint
+    train_seed = spec.train_seed
+    if train_seed is None and hasattr(robot, "policy"):  # a trained policy knows its own training seed
+        train_seed = robot.policy.config.seed
     cases = range(spec.first_case, spec.first_case + spec.episodes)
     bar = None
     if progress:
@@ -125,7 +128,7 @@ def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[Episode
     metrics = aggregate(records, spec.sim.time_limit, seconds)
     metrics.update(_extra_metrics(records))
     metrics["config"] = {
-        "policy": spec.policy, "method": spec.method or spec.policy, "seed": spec.train_seed,
+        "policy": spec.policy, "method": spec.method or spec.policy, "seed": train_seed,
         "human_model": spec.sim.human_model, "visible": spec.sim.robot_visible, "humans": spec.sim.num_humans,
         "scenario": spec.sim.scenario, "guidance": " ".join(spec.guidance) or None, "episodes": spec.episodes,
         "first_case": spec.first_case, "split": spec.split, "eval_seed": spec.seed,
