@@ -146,7 +146,7 @@ def validate(algo: QSM, cfg: TrainConfig) -> dict[str, float]:
         if not active.any():
             break
         vel = zero.copy()
-        a = algo.act(obs_to_tensors(obs[active]), deterministic=True, generator=gen)
+        a = algo.act(obs_to_tensors(obs[active]), deterministic=True, generator=gen, averaged=True)
         vel[active] = action_to_velocity(a, cfg.sim.robot_v_pref)
         obs, _, _, _, info = env.step(vel)
         pin_torch_threads(cfg.torch_threads)
@@ -168,7 +168,7 @@ def validate(algo: QSM, cfg: TrainConfig) -> dict[str, float]:
 
 def save_policy(path: Path, algo: QSM, cfg: TrainConfig, extra: dict) -> Path:
     """Actor-only checkpoint loadable by colson.policy.DiffusionPolicy."""
-    return ckpt.save(path, {"actor": algo.actor.state_dict()},
+    return ckpt.save(path, {"actor": algo.eval_actor.state_dict()},
                      {"kind": "policy", "config": to_dict(cfg), **extra})
 
 

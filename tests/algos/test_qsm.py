@@ -186,3 +186,24 @@ def test_critic_warm_start_fits_returns_and_syncs_targets():
     assert last < 0.2 * first
     for p, q in zip(algo.critic.parameters(), algo.critic_targ.parameters()):
         assert torch.equal(p, q)
+
+
+def test_averaged_actor_follows_eq_9_and_leaves_training_unchanged():
+    plain = QSM(TINY, ObsSpec(), seed=3)
+    avg = QSM(replace(TINY, actor_ema_tau=0.25), ObsSpec(), seed=3)
+    assert plain.eval_actor is plain.actor and avg.eval_actor is avg.actor_avg
+    expected = [p.detach().clone() for p in avg.actor.parameters()]
+    for i in range(3):
+        assert plain.update(_batch(seed=i)) == avg.update(_batch(seed=i))  # same online learner, step for step
+        expected = [0.75 * e + 0.25 * p.detach() for e, p in zip(expected, avg.actor.parameters())]
+    for e, p in zip(expected, avg.actor_avg.parameters()):
+        torch.testing.assert_close(p, e)
+    gen = lambda: torch.Generator().manual_seed(5)  # noqa: E731
+    np.testing.assert_array_equal(plain.act(_obs(4), generator=gen()), avg.act(_obs(4), generator=gen()))
+    assert not np.array_equal(avg.act(_obs(4), generator=gen()), avg.act(_obs(4), generator=gen(), averaged=True))
+    restored = QSM(replace(TINY, actor_ema_tau=0.25), ObsSpec(), seed=9)
+    restored.load_state_dict(avg.state_dict())
+    np.testing.assert_array_equal(restored.act(_obs(4), generator=gen(), averaged=True),
+                                  avg.act(_obs(4), generator=gen(), averaged=True))
+    with pytest.raises(ValueError, match="actor_ema_tau must be a number in"):
+        replace(TINY, actor_ema_tau=2.0)

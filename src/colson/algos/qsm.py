@@ -19,6 +19,8 @@ m = 0 where the episode terminated (success or collision) and 1 otherwise (timeo
     (6) L_score = mean_B mean_A (eps_theta(a_k, k, c_pi(s)) + alpha g)^2
     (7) Q'_i <- (1 - tau) Q'_i + tau Q_i
     (8) alpha(e) = alpha_start + (alpha_end - alpha_start) min(1, e / alpha_anneal_episodes), e = finished episodes
+    (9) optional: theta_avg <- (1 - tau_a) theta_avg + tau_a theta after each score step (`actor_ema_tau`), the
+        weights that validation and the saved policy use
 
 Sign convention. COLSON's Algorithm 1 writes ||Psi - alpha grad_a Q||^2 while its Algorithm 2 uses Psi as a noise
 prediction in x0_hat = (x - sqrt(1 - abar) Psi) / sqrt(abar). With that sampler a step moves x by
@@ -81,6 +83,10 @@ class QSMConfig:
     target_sampling_steps: int = 100
     """Denoising steps of the chain that draws a' for the critic target (respaced VP chain, the only place a
     shorter chain is allowed; acting and evaluation always use the full T)."""
+    actor_ema_tau: float = 0.0
+    """Polyak rate of an averaged copy of the actor, Eq. (9), that validation and the saved policy use; the
+    online actor alone acts and learns, so the training run itself is unchanged. 0: no copy (QSM has none;
+    DIPO and QVPO act with one)."""
 
     def __post_init__(self) -> None:
         for name in ("alpha_start", "alpha_end", "actor_lr", "critic_lr", "gamma"):
@@ -91,6 +97,8 @@ class QSMConfig:
             raise ValueError(f"gamma must be in (0, 1]; got {self.gamma}")
         if not 0 < self.tau <= 1:
             raise ValueError(f"tau must be in (0, 1]; got {self.tau}")
+        if not (isinstance(self.actor_ema_tau, (int, float)) and 0 <= self.actor_ema_tau <= 1):
+            raise ValueError(f"actor_ema_tau must be a number in [0, 1] (0: off); got {self.actor_ema_tau!r}")
         for name in ("exploration_std", "target_action_noise"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0; got {getattr(self, name)}")
@@ -121,6 +129,7 @@ class QSM:
         self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)
         self.critic = TwinCritic(cfg.critic, cfg.gnn, *dims).to(self.device)
         self.critic_targ = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_avg = copy.deepcopy(self.actor).requires_grad_(False) if cfg.actor_ema_tau > 0 else None
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, foreach=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
         self.target_schedule = self.actor.schedule.respace(cfg.target_sampling_steps)
@@ -130,8 +139,14 @@ class QSM:
         self.num_updates = 0
 
     # ----------------------------------------------------------------------------------------------------------
+    @property
+    def eval_actor(self) -> DiffusionActor:
+        """The weights to validate and ship: the averaged actor of Eq. (9) if kept, else the online one."""
+        return self.actor if self.actor_avg is None else self.actor_avg
+
     def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence[GuidanceTerm] | None = None,
-            generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
+            generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
+            averaged: bool = False) -> np.ndarray:
         """Sample actions with the full T-step chain.
 
         Args:
@@ -141,14 +156,16 @@ class QSM:
             guidance: optional inference-time cost terms.
             generator: RNG for the chain and the exploration noise (defaults to the learner's).
             noise: optional (T + 1, B, A) injected chain noise.
+            averaged: sample with `eval_actor` instead of the online actor.
 
         Returns:
             (B, A) float32 actions in [-1, 1].
         """
         gen = self.generator if generator is None else generator
+        actor = self.eval_actor if averaged else self.actor
         # Guided sampling differentiates through the chain, which inference tensors cannot do.
         with torch.no_grad() if guidance else torch.inference_mode():
-            a = self.actor.sample(obs.robot, obs.humans, obs.mask, generator=gen, noise=noise, guidance=guidance)
+            a = actor.sample(obs.robot, obs.humans, obs.mask, generator=gen, noise=noise, guidance=guidance)
             if not deterministic and self.cfg.exploration_std > 0:
                 a = (a + self.cfg.exploration_std * torch.randn(a.shape, generator=gen)).clamp_(-1.0, 1.0)
         return a.detach().numpy().astype(np.float32, copy=False)
@@ -206,6 +223,8 @@ class QSM:
         self.actor_opt.zero_grad(set_to_none=True)
         score_loss.backward()
         self.actor_opt.step()
+        if self.actor_avg is not None:
+            polyak(self.actor_avg, self.actor, self.cfg.actor_ema_tau)  # Eq. (9)
         return {"score_loss": float(score_loss.detach()), "grad_q_norm": float(grad_q.norm(dim=-1).mean())}
 
     def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
@@ -234,6 +253,7 @@ class QSM:
             "generator": self.generator.get_state(),
             "alpha": float(self.alpha),
             "num_updates": int(self.num_updates),
+            **({"actor_avg": self.actor_avg.state_dict()} if self.actor_avg is not None else {}),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -246,3 +266,5 @@ class QSM:
         self.generator.set_state(state["generator"])
         self.alpha = float(state["alpha"])
         self.num_updates = int(state["num_updates"])
+        if self.actor_avg is not None:
+            self.actor_avg.load_state_dict(state["actor_avg"])
