@@ -8,6 +8,7 @@ Prints, for the shipped config (configs/qsm-a-cpu.yaml, the one that trained the
     once, each beside a plain sampler measured in the same run (one environment at a time, the encoder and the
     whole noise network re-run at every step, explicit x0_hat arithmetic, autograd off but not inference mode);
     the one-robot latency also beside the same cached chain on torch ops (colson.nets.chain_kernel's oracle);
+  * few-robot latency, compiled chain against torch ops, by batch size (why CHAIN_KERNEL_MAX_BATCH);
   * the same sampling numbers for other noise-network widths and thread counts (why the shipped width is 2x128).
 
 Fixed seeds; warm-up excluded; the machine is shared, so the load average is printed with the numbers.
@@ -152,6 +153,19 @@ def main() -> None:
           f"plain unbatched ({res['aps_plain']:,.0f} actions/s); target >= 3,000")
 
     if not args.quick:
+        print("few robots: compiled chain vs the cached chain on torch ops (why CHAIN_KERNEL_MAX_BATCH):")
+        gen = torch.Generator().manual_seed(0)
+        compiled = BoundNoiseNet.compiled_max_batch
+        for b in (1, 2, 4, 8, 16, 32):
+            t = obs_to_tensors(sample_obs[:b])
+            times = []
+            for limit in (b, 0):
+                BoundNoiseNet.compiled_max_batch = limit
+                with torch.inference_mode():
+                    times.append(_timeit(lambda: algo.actor.sample(t.robot, t.humans, t.mask, generator=gen), reps))
+            print(f"  B={b:3d}: compiled {1e3 * times[0]:.2f} ms, torch {1e3 * times[1]:.2f} ms "
+                  f"({times[1] / times[0]:.1f}x)")
+        BoundNoiseNet.compiled_max_batch = compiled
         print("noise-network width and threads (full chain; batched, cached sampler):")
         for hidden in [(128, 128), (256, 256), (256, 256, 256)]:
             torch.manual_seed(0)

@@ -7,8 +7,8 @@ arithmetic, 700 in all for T = 100. This kernel runs the same fused step as `Bou
     x   <- clip(fast_x[j] x + fast_eps[j] (h_L W_out) + z_j, -1, 1)      (z_j: scaled noise plus offsets[j])
 
 for all steps in one call, in float32 like the torch path. Results equal the torch chain to float32 rounding
-(summation order differs); tests/nets/test_chain_kernel.py holds the torch path as its oracle. Above a few rows
-the BLAS-backed torch path is faster (`CHAIN_KERNEL_MAX_BATCH`, measured in benchmarks/train_throughput.py).
+(summation order differs); tests/nets/test_chain_kernel.py holds the torch path as its oracle. With more rows
+the BLAS-backed torch path catches up (`CHAIN_KERNEL_MAX_BATCH`).
 """
 
 from __future__ import annotations
@@ -18,8 +18,10 @@ import math
 import numba as nb
 import numpy as np
 
-CHAIN_KERNEL_MAX_BATCH = 4
-"""Largest batch the sampler hands to this kernel; bigger batches stay on torch's matmuls."""
+CHAIN_KERNEL_MAX_BATCH = 8
+"""Largest batch the sampler hands to this kernel; bigger batches stay on torch's matmuls. On the 2-core
+machine at one torch thread the kernel is still ahead at B = 16 (benchmarks/train_throughput.py without
+--quick); 8 leaves a margin for faster BLAS."""
 
 
 @nb.njit(cache=True, inline="always")
