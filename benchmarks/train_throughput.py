@@ -83,8 +83,8 @@ def sampling(actor: DiffusionActor, obs, reps: int, plain_envs: int) -> dict:
             plain_sample(actor, ti.robot, ti.humans, ti.mask, gen)
 
     per_env_plain = _timeit(plain_loop, 1) / plain_envs
-    return {"lat_fast_ms": 1e3 * lat_fast, "lat_torch_ms": 1e3 * lat_torch, "lat_plain_ms": 1e3 * lat_plain, "aps_fast": 256 / b256,
-            "aps_plain": 1.0 / per_env_plain}
+    return {"lat_fast_ms": 1e3 * lat_fast, "lat_torch_ms": 1e3 * lat_torch, "lat_plain_ms": 1e3 * lat_plain,
+            "aps_fast": 256 / b256, "aps_plain": 1.0 / per_env_plain}
 
 
 def main() -> None:

@@ -234,7 +234,7 @@ def report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
 
 def train(algo: str, config_path=None, seed: int = 0, episodes: int | None = None, out=None, resume_dir=None,
           progress: bool = True) -> Path:
-    """Train QSM or QSM-A from a YAML config (or the shipped one), or resume a run folder (with `episodes`: extend it)."""
+    """Train QSM or QSM-A from a YAML config (or the shipped one), or resume a run folder (`episodes`: extend it)."""
     from colson import config as cfgmod
     from colson import training
 

@@ -147,7 +147,8 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, case,
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False), default=None,
               help="YAML TrainConfig [configs/ALGO.yaml defaults].")
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--episodes", type=int, default=None, help="Training episodes [config]; with --resume, extend the run to this many.")
+@click.option("--episodes", type=int, default=None,
+              help="Training episodes [config]; with --resume, extend the run to this many.")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="Run folder.")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               help="Continue the run in this folder from its last checkpoint.")

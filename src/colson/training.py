@@ -117,7 +117,8 @@ def env_state(env: BatchedCrowdEnv, episode_ids: np.ndarray) -> dict[str, torch.
 
 
 def restore_env(env: BatchedCrowdEnv, saved: dict[str, torch.Tensor]) -> tuple[Observation, np.ndarray]:
-    arrays = {f.name: saved[f"crowd.{f.name}"].numpy().copy() for f in fields(CrowdState) if f"crowd.{f.name}" in saved}
+    arrays = {f.name: saved[f"crowd.{f.name}"].numpy().copy() for f in fields(CrowdState)
+              if f"crowd.{f.name}" in saved}
     if "human_speed" not in arrays:  # checkpoints from before per-pedestrian speeds: everyone walked at v_pref
         arrays["human_speed"] = np.full(arrays["human_pos"].shape[:2], env.params.human_v_pref)
     env.state = CrowdState(**arrays)
