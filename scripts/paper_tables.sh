@@ -3,7 +3,7 @@
 # scripts/orca_reference.sh), 500 test cases per cell, then `colson report`.
 #   bash scripts/paper_tables.sh [RESULTS_DIR] [POLICIES...]      default: docs/results qsm-a qsm
 # Guidance weights (chosen on the val split by scripts/select_guidance.sh): WALL_WEIGHT, COMPANION_WEIGHT.
-# TABLES=circle runs only Tables I-II and the figure; TABLES=guidance only Tables III-IV.
+# TABLES=circle runs only Tables I-II and the figure; TABLES=guidance only Tables III-IV. WORKERS=2: processes.
 set -euo pipefail
 out=${1:-docs/results}
 shift || true
@@ -24,7 +24,7 @@ for p in $policies; do
         [ "$model" = sf ] && [ "$n" != 5 ] && continue   # the figure is drawn for ORCA pedestrians
         # labelled with the policy's own training seed; scripts/seed_tables.sh adds further seeds
         colson eval --policy "$p" --method "$m" --human-model "$model" --"$vis" --humans "$n" \
-          --episodes 500 --no-progress --json "$out/$p-seed$s-$model-$vis-n$n.json" > /dev/null
+          --episodes 500 --workers "${WORKERS:-1}" --no-progress --json "$out/$p-seed$s-$model-$vis-n$n.json" > /dev/null
       done
     done
   done
@@ -32,13 +32,14 @@ done
 # Tables III and IV: the main policy, trained without walls and without a companion objective
 main=${policies%% *}
 if [ "$tables" != circle ]; then
-colson eval --policy "$main" --method "$(label "$main")" --scenario corridor --episodes 500 --no-progress \
-  --json "$out/$main-corridor.json" > /dev/null
-colson eval --policy "$main" --method "$(label "$main")" --scenario corridor --guidance "wall:$wall" --episodes 500 \
-  --no-progress --json "$out/$main-corridor-wall.json" > /dev/null
-colson eval --policy "$main" --method "$(label "$main")" --scenario companion --episodes 500 --no-progress \
-  --json "$out/$main-companion.json" > /dev/null
-colson eval --policy "$main" --method "$(label "$main")" --scenario companion --guidance "companion:$companion" --episodes 500 \
-  --no-progress --json "$out/$main-companion-guided.json" > /dev/null
+w="--workers ${WORKERS:-1} --episodes 500 --no-progress"
+colson eval --policy "$main" --method "$(label "$main")" --scenario corridor $w --json "$out/$main-corridor.json" \
+  > /dev/null
+colson eval --policy "$main" --method "$(label "$main")" --scenario corridor --guidance "wall:$wall" $w \
+  --json "$out/$main-corridor-wall.json" > /dev/null
+colson eval --policy "$main" --method "$(label "$main")" --scenario companion $w --json "$out/$main-companion.json" \
+  > /dev/null
+colson eval --policy "$main" --method "$(label "$main")" --scenario companion --guidance "companion:$companion" $w \
+  --json "$out/$main-companion-guided.json" > /dev/null
 fi
 colson report "$out"

@@ -7,10 +7,14 @@ set -euo pipefail
 policy=$1 method=$2 seed=$3 out=${4:-docs/results}
 stem=$(echo "$method" | tr 'A-Z' 'a-z')-seed$seed
 mkdir -p "$out"
+humans=${HUMANS:-5}  # HUMANS="5 10 15 20" adds the success-vs-pedestrians cells (ORCA pedestrians)
 for model in orca sf; do
   for vis in visible invisible; do
-    colson eval --policy "$policy" --method "$method" --train-seed "$seed" --human-model "$model" --"$vis" \
-      --humans 5 --episodes 500 --no-progress --json "$out/$stem-$model-$vis-n5.json" > /dev/null
+    for n in $humans; do
+      [ "$model" = sf ] && [ "$n" != 5 ] && continue
+      colson eval --policy "$policy" --method "$method" --train-seed "$seed" --human-model "$model" --"$vis" \
+        --humans "$n" --episodes 500 --workers "${WORKERS:-1}" --no-progress --json "$out/$stem-$model-$vis-n$n.json" > /dev/null
+    done
   done
 done
 colson report "$out"

@@ -9,12 +9,12 @@ companions=${3:-"0 1 3 10 30"}
 tmp=$(mktemp -d)
 show() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], *[f'{k}={d[k]:.3f}' if isinstance(d.get(k), float) else f'{k}={d.get(k)}' for k in sys.argv[3:]])" "$@"; }
 for w in $walls; do
-  colson eval --policy "$policy" --scenario corridor --split val --episodes 100 --guidance "wall:$w" \
+  colson eval --policy "$policy" --scenario corridor --split val --episodes 100 --workers "${WORKERS:-1}" --guidance "wall:$w" \
     --no-progress --json "$tmp/w.json" > /dev/null
   show "$tmp/w.json" "corridor wall:$w" success_rate human_collision_rate wall_collision_rate nav_time
 done
 for w in $companions; do
-  colson eval --policy "$policy" --scenario companion --split val --episodes 100 --guidance "companion:$w" \
+  colson eval --policy "$policy" --scenario companion --split val --episodes 100 --workers "${WORKERS:-1}" --guidance "companion:$w" \
     --no-progress --json "$tmp/c.json" > /dev/null
   show "$tmp/c.json" "companion companion:$w" success_rate collision_rate nav_time frechet_distance
 done
