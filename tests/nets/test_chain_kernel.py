@@ -41,3 +41,10 @@ def test_compiled_chain_is_used_only_for_small_batches(monkeypatch):
             actor.sample(torch.randn(b, 5), torch.randn(b, 2, 4), torch.ones(b, 2, dtype=torch.bool),
                          generator=torch.Generator().manual_seed(0))
     assert len(calls) == 2
+
+
+def test_chains_that_need_gradients_stay_on_torch():
+    actor = _actor([32, 32])
+    robot, humans, mask = torch.randn(1, 5), torch.randn(1, 2, 4), torch.ones(1, 2, dtype=torch.bool)
+    a = actor.sample(robot, humans, mask, generator=torch.Generator().manual_seed(0))  # autograd on
+    assert a.requires_grad

@@ -163,8 +163,8 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
         fused = getattr(eps_fn, "fused_step", None)
         if fused is not None:  # the network folds the update into its output layer (see BoundNoiseNet)
             scaled = scaled + eps_fn.offsets[steps]
-            if shape[0] <= eps_fn.compiled_max_batch and x.dtype == torch.float32:
-                return eps_fn.compiled_chain(x, scaled, steps)  # a few rows: one compiled call for all steps
+            if shape[0] <= eps_fn.compiled_max_batch and x.dtype == torch.float32 and not torch.is_grad_enabled():
+                return eps_fn.compiled_chain(x, scaled, steps)  # a few rows, no autograd: one compiled call
             for z, j in zip(scaled.unbind(0), steps.tolist()):
                 x = fused(x, j, z)
             return x
