@@ -201,3 +201,19 @@ def test_bad_training_log(tmp_path):
     (tmp_path / "train.csv").write_text("episode,success_rate\n1,abc\n")
     with pytest.raises(ReportError, match="train.csv, line 2: non-numeric"):
         write_report(tmp_path)
+
+
+def test_time_without_any_success_is_not_a_time(tmp_path):
+    d = tmp_path / "r"
+    dump(d, "off.json", result("QSM-A", scenario="corridor", humans=3, success_rate=0.0, collision_rate=1.0,
+                               wall_collision_rate=1.0, nav_time=30.0))
+    dump(d, "on.json", result("QSM-A", scenario="corridor", humans=3, guidance="wall", success_rate=0.0,
+                              collision_rate=1.0, wall_collision_rate=1.0, nav_time=30.0))
+    dump(d, "on_s1.json", result("QSM-A", seed=1, scenario="corridor", humans=3, guidance="wall",
+                                 success_rate=0.5, nav_time=9.0))
+    write_report(d, tmp_path / "out")
+    t3 = (tmp_path / "out" / "table3_corridor.md").read_text()
+    line_off = next(li for li in t3.splitlines() if li.startswith("| w/o guidance"))
+    line_on = next(li for li in t3.splitlines() if li.startswith("| w/ guidance"))
+    assert "n/a" in line_off and "30.00" not in line_off
+    assert "9.00 ± 0.00" in line_on  # the seed without successes does not enter the mean

@@ -376,6 +376,12 @@ def build_tables(results: list[Result]) -> list[Table]:
 def _value(cell: Cell | None, col: Column) -> tuple[float, float] | None:
     if cell is None or col.key not in cell.stats:
         return None
+    if col is TIME:
+        # Time counts successful episodes only; a seed without any holds the time limit, not a time (n/a).
+        times = [r.metrics["nav_time"] for r in cell.results if r.metrics["success_rate"] > 0]
+        if not times:
+            return math.nan, math.nan
+        return float(np.mean(times)), float(np.std(times))
     mean, std = cell.stats[col.key]
     return mean * col.scale, std * col.scale
 
