@@ -3,7 +3,7 @@
 Rolls the guided policy on one case for STEP env steps, then re-runs the chain at that observation with the
 same noise and prints, every few denoising steps, the iterate x_k, the clean-action estimate x0_hat, the cost
 J and its weighted gradient at x0_hat (first term only), the gradient the sampler applies (all terms, taken
-through the noise network to x_k), their cosine, and the applied shift sigma_k * grad: a negative cosine means
+through the noise network to x_k), their cosine, and the applied shift sigma^g_k * grad: a negative cosine means
 the network's Jacobian turns the step against the cost.
 
     python scripts/guidance_trace.py --scenario corridor --guidance wall:100 --case 0 --step 12
@@ -69,7 +69,7 @@ def main() -> None:
             (g0,) = torch.autograd.grad(cost.sum(), x0)
         g0, g = first_weight * g0[0], grad[0]
         cos = float(g0 @ g / (g0.norm() * g.norm() + 1e-12))
-        sigma = float(sched.sigmas[j])
+        sigma = float(sched.guidance_sigmas[j])
         fmt = lambda v: np.array2string(v.numpy(), precision=3, floatmode="fixed")  # noqa: E731
         print(f"{j:3d} {sigma:6.3f} {fmt(xk[0]):>15} {fmt(x0_hat[0]):>16} {float(cost[0].detach()):6.3f} {fmt(g0):>16} "
               f"{fmt(g):>16} {cos:5.2f} {fmt(sigma * g):>16}")

@@ -22,15 +22,18 @@ def _sim_options(f):
                      help="Whether pedestrians see the robot.")(f)
     f = click.option("--humans", type=int, default=None, help="Number of pedestrians [scenario default].")(f)
     f = click.option("--kinematics", type=click.Choice(KINEMATICS), default="holonomic", show_default=True)(f)
+    f = click.option("--corridor-width", type=float, default=None,
+                     help="Corridor scenario: metres between the walls [SimParams default].")(f)
     return f
 
 
-def _sim_params(scenario, human_model, visible, humans, kinematics):
+def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width=None):
     from colson.sim.state import SimParams
 
     default_humans = {"corridor": 3}.get(scenario, 5)
+    extra = {} if corridor_width is None else {"corridor_width": corridor_width}
     return SimParams(scenario=scenario, human_model=human_model, robot_visible=visible,
-                     num_humans=default_humans if humans is None else humans, kinematics=kinematics)
+                     num_humans=default_humans if humans is None else humans, kinematics=kinematics, **extra)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -57,15 +60,15 @@ def main():
 @click.option("--render", "render_path", type=click.Path(dir_okay=False), default=None,
               help="Draw the first episode's trajectories to this PNG/SVG.")
 @click.option("--progress/--no-progress", default=True)
-def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, episodes, first_case, split, guidance,
-             workers, batch_size, torch_threads, seed, method, train_seed, json_path, csv_path, render_path,
+def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, episodes, first_case, split,
+             guidance, workers, batch_size, torch_threads, seed, method, train_seed, json_path, csv_path, render_path,
              progress):
     """Evaluate a robot policy and print every metric."""
     from colson import api
 
     try:
         spec = api.EvalSpec(policy=policy or api.DEFAULT_POLICY,
-                            sim=_sim_params(scenario, human_model, visible, humans, kinematics),
+                            sim=_sim_params(scenario, human_model, visible, humans, kinematics, corridor_width),
                             episodes=episodes, first_case=first_case, split=split, seed=seed,
                             guidance=tuple(guidance), workers=workers, batch_size=batch_size,
                             torch_threads=torch_threads, method=method,
@@ -129,12 +132,13 @@ def report_cmd(results_dir, out):
 @click.option("--compare/--no-compare", default=False, help="Guided and unguided side by side.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="PNG/SVG picture, or GIF/MP4 animation.")
-def render_cmd(policy, scenario, human_model, visible, humans, kinematics, case, guidance, compare, seed, out):
+def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, case, guidance, compare, seed,
+               out):
     """Draw an episode's trajectories, or animate it (by the --out suffix)."""
     from colson import api
 
     try:
-        sim = _sim_params(scenario, human_model, visible, humans, kinematics)
+        sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width)
         paths = api.render(policy or api.DEFAULT_POLICY, sim, case, tuple(guidance), compare, seed, Path(out))
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         _fail(exc)

@@ -108,8 +108,8 @@ def test_guidance_gradient_through_network_matches_finite_differences(actor):
 
 
 def test_sampler_applies_the_guided_x0_hat(actor):
-    # The chain replayed by hand: x0_hat <- x0_hat - sigma_j w grad_{x_j} J, then the posterior mean and the
-    # injected noise. Pins the sign and the sigma factor of the guidance step.
+    # The chain replayed by hand: x0_hat <- x0_hat - sigma^g_j w grad_{x_j} J, then the posterior mean and the
+    # injected noise sigma_j z. Pins the sign and the sigma factors of the guidance step, the last one included.
     b, w = 5, 10.0
     obs = make_obs(b, seed=2, wall_point=0.6 * directions(b, 3))
     t = obs_to_tensors(obs)
@@ -123,10 +123,11 @@ def test_sampler_applies_the_guided_x0_hat(actor):
     x = noise[0]
     for row, j in enumerate(range(K - 1, -1, -1)):
         abar, sigma = float(sched.alphas_bar[j]), float(sched.sigmas[j])
+        sigma_g = float(sched.sigmas[max(j, 1)])  # the last step is guided with sigma_2 (sigma_1 = 0)
         xk = x.detach().clone().requires_grad_(True)
         x0_hat = (xk - math.sqrt(1 - abar) * eps_fn(xk, j)) / math.sqrt(abar)
         (g,) = torch.autograd.grad((w * fn(x0_hat, j)).sum(), xk)
-        x0_hat = x0_hat.detach() - sigma * g
+        x0_hat = x0_hat.detach() - sigma_g * g
         mu = float(sched.coef_x0[j]) * x0_hat + float(sched.coef_xk[j]) * xk.detach()
         x = (mu + sigma * noise[row + 1]).clamp(-1, 1)
     np.testing.assert_allclose(got.numpy(), x.numpy(), atol=1e-5)
@@ -209,7 +210,10 @@ def test_row_actions_do_not_depend_on_the_batch(actor):
     robot = GuidedDiffusionRobot(policy, [("wall", 5.0), ("companion", 2.0)])
     together = robot.act(obs, None, CROWD, rngs(b))
     alone = np.concatenate([robot.act(obs[i:i + 1], None, CROWD, rngs(1, first=i)) for i in range(b)])
-    np.testing.assert_allclose(together, alone, atol=1e-5)
+    # Bit for bit: a one-case render must replay the case exactly as a batched evaluation played it.
+    np.testing.assert_array_equal(together, alone)
+    pairs = np.concatenate([robot.act(obs[i:i + 2], None, CROWD, rngs(2, first=i)) for i in (0, 2)])
+    np.testing.assert_array_equal(together[:4], pairs)
 
 
 def test_constructor_validates_terms(actor):

@@ -34,6 +34,8 @@ def test_respaced_chain_keeps_endpoints_and_cumulative_products():
     assert short.timesteps[0] == 0 and short.timesteps[-1] == 99
     assert torch.allclose(short.alphas_bar, full.alphas_bar[short.timesteps])
     assert short.sigmas[0] == 0  # the last executed step adds no noise
+    assert short.guidance_sigmas[0] == short.sigmas[1] > 0  # but is guided, with the clipped std
+    assert torch.equal(short.guidance_sigmas[1:], short.sigmas[1:])
     with pytest.raises(ValueError, match="1..100"):
         full.respace(101)
 
@@ -54,7 +56,7 @@ def test_injected_noise_makes_sampling_deterministic():
 
 
 def _reference_chain(eps_fn, sched, noise, guidance=()):
-    """Paper Algorithm 2 step by step in float64."""
+    """Paper Algorithm 2 step by step in float64 (the last step guided with the next-to-last step's sigma)."""
     x = noise[0].double()
     for row, j in enumerate(range(sched.num_steps - 1, -1, -1)):
         abar = sched.alphas_bar.double()[j]
@@ -66,7 +68,8 @@ def _reference_chain(eps_fn, sched, noise, guidance=()):
         if guidance:
             total = sum(w * fn(x0_hat, j) for fn, w in guidance).sum()
             (grad,) = torch.autograd.grad(total, xk)
-            x0_hat = x0_hat - sigma * grad
+            sigma_g = sigma if j > 0 else sched.sigmas.double()[1]
+            x0_hat = x0_hat - sigma_g * grad
         mu = beta * abar_prev.sqrt() / (1 - abar) * x0_hat + (1 - beta).sqrt() * (1 - abar_prev) / (1 - abar) * xk
         x = (mu + sigma * noise[row + 1].double()).clamp(-1, 1).detach()
     return x

@@ -67,8 +67,15 @@ def test_corridor_and_companion_layout():
     assert len(walls.polygons) == 2 and walls.segments.shape == (8, 2, 2)
     e = generate(p, "test", 0)
     assert (np.abs(e.human_pos[:, 0]) < p.corridor_width / 2).all() and (e.human_pos[:, 1] > 0).all()
-    c = generate(SimParams(scenario="companion"), "test", 0)
-    assert c.target == 0 and c.human_pos[0, 1] < -2 and c.human_goal[0, 1] > 3
+    assert (e.human_goal[:, 1] < -p.corridor_length / 2).all()  # they walk out of the far end, not park inside
+    sides = []
+    for case in range(20):
+        c = generate(SimParams(scenario="companion"), "test", case)
+        lateral = c.human_pos[0, 0] - c.robot_pos[0]  # the target walks beside the robot, level with it
+        assert c.target == 0 and 0.8 <= abs(lateral) <= 1.2 and abs(c.human_pos[0, 1] - c.robot_pos[1]) <= 0.2
+        assert c.human_goal[0, 1] > c.robot_goal[1] + 0.7 and np.sign(c.human_goal[0, 0]) == np.sign(lateral)
+        sides.append(np.sign(lateral))
+    assert len(set(sides)) == 2  # either side
 
 
 def test_bad_parameters_name_the_field():

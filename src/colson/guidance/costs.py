@@ -37,7 +37,7 @@ Rows without the relevant input (NaN p^w: no walls; NaN p^i_{t-1}: no companion 
 exactly zero gradient: their inputs are replaced by finite placeholders before any arithmetic and the cost is
 masked afterwards, so no NaN reaches autograd (0 * NaN would leak into the row's gradient otherwise).
 
-The sampler (`colson.nets.schedule.sample`) lowers sum_w w J by x0_hat <- x0_hat - sigma_k grad_{x_k} sum_w w J.
+The sampler (`colson.nets.schedule.sample`) lowers sum_w w J by x0_hat <- x0_hat - sigma^g_k grad_{x_k} sum_w w J.
 """
 
 from __future__ import annotations

@@ -25,7 +25,9 @@ How Algorithms 2 and 3 are read where they are misprinted or loose:
 - Weights: the paper guides with weight 1; each term here carries a weight w >= 0 (J <- sum w J).
 - Actions are in [-1, 1]^2, not m/s: the costs see v = action_to_velocity(x0_hat), the velocity that would be
   executed.
-- The last step (tau = 1) has sigma_1 = 0, so it is unguided in the paper as well as here.
+- The last step (tau = 1) has sigma_1 = 0, which read literally leaves it unguided; it is guided with sigma_2,
+  the clipped posterior std of the DDPM reference code (see `colson.nets.schedule`, sigma^g). Under QSM that last
+  network step alone pulls the action back to the critic's maximum and undid the guidance of all earlier steps.
 
 Evaluation samples the chain without the training-time exploration noise (`DiffusionPolicy.act`'s
 deterministic=True); the chain's own noise stays, drawn per row.
@@ -56,6 +58,13 @@ def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: i
         return torch.zeros((num_steps + 1, 0, action_dim), dtype=torch.float32)
     draws = np.stack([rng.standard_normal((num_steps + 1, action_dim)) for rng in rngs], axis=1)  # (K+1, B, A)
     return torch.from_numpy(draws.astype(np.float32))
+
+
+GUIDED_MIN_ROWS = 8
+"""Guided chains run on at least this many rows, short batches padded with copies of row 0. Torch's matmul
+kernels for 1-3 rows round differently from its larger-batch ones; a guided rollout amplifies that last bit into
+a different episode, so a case's result would depend on its batch (a one-case `colson render` against the same
+case in `colson eval`)."""
 
 
 class GuidedDiffusionRobot:
@@ -90,4 +99,10 @@ class GuidedDiffusionRobot:
             raise ValueError(f"need one generator per row: {b} rows, {len(rngs)} generators")
         noise = row_noise(rngs, self.policy.actor.schedule.num_steps, self.policy.actor.action_dim)
         guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
-        return self.policy.act(obs, guidance=guidance or None, noise=noise)
+        if not guidance:
+            return self.policy.act(obs, noise=noise)
+        if b < GUIDED_MIN_ROWS:
+            rows = np.concatenate([np.arange(b), np.zeros(GUIDED_MIN_ROWS - b, dtype=np.int64)])
+            obs, noise = obs[rows], noise[:, torch.as_tensor(rows)]
+            guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
+        return self.policy.act(obs, guidance=guidance, noise=noise)[:b]

@@ -13,9 +13,16 @@ Index convention: arrays are 0-indexed, entry k (0..T-1) is the paper's step tau
 Reverse step (paper Algorithm 2, one iteration), with eps = eps_theta(x_k, k, c):
 
     (S1) x0_hat = (x_k - sqrt(1 - abar_k) eps) / sqrt(abar_k)
-    (S2) x0_hat <- x0_hat - sigma_k * sum_j w_j grad_{x_k} J_j(x0_hat)         (guidance, optional)
+    (S2) x0_hat <- x0_hat - sigma^g_k * sum_j w_j grad_{x_k} J_j(x0_hat)       (guidance, optional)
     (S3) mu_k = beta_k sqrt(abar_{k-1}) / (1 - abar_k) x0_hat + sqrt(alpha_k) (1 - abar_{k-1}) / (1 - abar_k) x_k
     (S4) x_{k-1} = clip(mu_k + sigma_k z, -1, 1),   sigma_k^2 = beta_k (1 - abar_{k-1}) / (1 - abar_k)
+
+sigma^g_k is sigma_k except at the last step, where sigma_1 = 0 exactly (abar_0 = 1) and sigma^g_1 = sigma_2: the
+clipped posterior variance of the DDPM reference code (Ho et al.'s `posterior_log_variance_clipped`, which the
+classifier-guided sampler of Dhariwal and Nichol (2021) also scales its gradient by). With sigma_1 = 0 the last
+step would be unguided, and under QSM that step alone moves the action by up to ~16 |grad_a Q| toward the
+critic's maximum (sqrt(beta_1) alpha = 0.04 * 400): it undid every earlier correction (docs/DESIGN.md,
+"Guidance"). The injected noise keeps sigma_1 = 0.
 
 Without guidance, (S1)+(S3) equal the familiar (x_k - beta_k / sqrt(1 - abar_k) eps) / sqrt(alpha_k); the fast
 path folds them into two precomputed coefficients. x0_hat itself is never clipped: with QSM eps_theta is trained
@@ -58,6 +65,8 @@ class Schedule:
     alphas_bar_prev: torch.Tensor
     sigmas: torch.Tensor
     """(K,) posterior standard deviations (zero at the last step)."""
+    guidance_sigmas: torch.Tensor
+    """(K,) the guidance scale sigma^g of (S2): `sigmas` with the last step's zero replaced by the next one's."""
     coef_x0: torch.Tensor
     """(K,) weight of x0_hat in the posterior mean (S3)."""
     coef_xk: torch.Tensor
@@ -81,9 +90,12 @@ class Schedule:
         coef_xk = alphas.sqrt() * (1.0 - abar_prev) / (1.0 - abar)
         fast_x = coef_x0 / abar.sqrt() + coef_xk
         fast_eps = -coef_x0 * (1.0 - abar).sqrt() / abar.sqrt()
+        sigmas = post_var.clamp_min(0).sqrt()
+        guidance_sigmas = torch.cat([sigmas[1:2], sigmas[1:]]) if len(sigmas) > 1 else sigmas
         f32 = lambda v: v.to(torch.float32)  # noqa: E731
         return cls(timesteps=timesteps.to(torch.int64), betas=f32(betas), alphas_bar=f32(abar),
-                   alphas_bar_prev=f32(abar_prev), sigmas=f32(post_var.clamp_min(0).sqrt()), coef_x0=f32(coef_x0),
+                   alphas_bar_prev=f32(abar_prev), sigmas=f32(sigmas), guidance_sigmas=f32(guidance_sigmas),
+                   coef_x0=f32(coef_x0),
                    coef_xk=f32(coef_xk), fast_x=f32(fast_x), fast_eps=f32(fast_eps))
 
     @classmethod
@@ -187,7 +199,7 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
                 (grad,) = torch.autograd.grad(total.sum(), xk)
                 if on_guided_step is not None:
                     on_guided_step(j, xk.detach(), x0_hat.detach(), grad)
-                x0_hat = x0_hat.detach() - float(schedule.sigmas[j]) * grad  # (S2)
+                x0_hat = x0_hat.detach() - float(schedule.guidance_sigmas[j]) * grad  # (S2)
             xk = xk.detach()
         else:
             xk = x

@@ -164,7 +164,12 @@ def generate(params: SimParams, split: str, case: int) -> Episode:
 
 
 def _corridor(rs: np.random.RandomState, params: SimParams, pos: np.ndarray, goal: np.ndarray) -> None:
-    """Pedestrians walk down the corridor toward the robot, staggered in depth, spread across its width."""
+    """Pedestrians walk down the corridor toward the robot, staggered in depth, spread across its width.
+
+    Their goals lie 1 m beyond the corridor's far end: they walk through and out. Goals inside it (1 m behind
+    the robot's start, as in circle crossing) parked three pedestrians across the corridor, a wall the robot
+    could not pass once it had given way to them.
+    """
     half = params.corridor_width / 2.0
     lane = max(half - params.human_radius - 0.1, 0.0)
     n = len(pos)
@@ -175,18 +180,20 @@ def _corridor(rs: np.random.RandomState, params: SimParams, pos: np.ndarray, goa
             if all(np.hypot(x - pos[j, 0], y - pos[j, 1]) >= 2 * params.human_radius + 0.2 for j in range(i)):
                 break
         pos[i] = (x, y)
-        goal[i] = (rs.uniform(-lane, lane), -params.circle_radius - 1.0)
+        goal[i] = (rs.uniform(-lane, lane), -params.corridor_length / 2.0 - 1.0)
 
 
 def _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal) -> int:
-    """Pedestrian 0 is the target: it starts just ahead of the robot and walks, slower, along its route to a point
-    beyond the robot's goal. The other pedestrians are the circle-crossing case of the same seed; the target
-    draws from a second stream.
+    """Pedestrian 0 is the target: it starts beside the robot, 0.8-1.2 m to a random side and level with it
+    (+-0.2 m), and walks, slower, alongside the robot's route to a point as far to that side, 0.8-1.2 m beyond
+    the robot's goal. The other pedestrians are the circle-crossing case of the same seed; the target draws
+    from a second stream.
     """
     rs = _legacy((seed + 2**31) % 2**32)
     r = params.circle_radius
-    pos[0] = (rs.uniform(-0.4, 0.4), -r + rs.uniform(0.7, 0.9))
-    goal[0] = (rs.uniform(-0.4, 0.4), r + rs.uniform(0.8, 1.2))
+    side = 1.0 if rs.uniform() < 0.5 else -1.0
+    pos[0] = (side * rs.uniform(0.8, 1.2), -r + rs.uniform(-0.2, 0.2))
+    goal[0] = (side * rs.uniform(0.8, 1.2), r + rs.uniform(0.8, 1.2))
     others_pos = np.zeros((len(pos) - 1, 2))
     others_goal = np.zeros((len(pos) - 1, 2))
     if len(pos) > 1:
