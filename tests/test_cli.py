@@ -39,6 +39,19 @@ def test_bad_arguments_exit_nonzero_with_clear_message():
     assert r.exit_code != 0 and "num_humans" in r.output
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--guidance", "wall"])
     assert r.exit_code != 0 and "diffusion policies" in r.output
+    r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--scenario", "corridor", "--corridor-width", "0"])
+    assert r.exit_code != 0 and "corridor_width" in r.output
+
+
+def test_corridor_width_option_sets_the_scenario(tmp_path):
+    widths = []
+    for width in ("3.0", "5.0"):
+        p = tmp_path / f"c{width}.json"
+        res = CliRunner().invoke(main, ["eval", "--policy", "orca", "--scenario", "corridor", "--corridor-width", width,
+                                        "--episodes", "2", "--json", str(p), "--no-progress"])
+        assert res.exit_code == 0, res.output
+        widths.append(json.loads(p.read_text())["config"]["sim"]["corridor_width"])
+    assert widths == [3.0, 5.0]
 
 
 def test_report_on_malformed_results_dir_fails_clearly(tmp_path):
