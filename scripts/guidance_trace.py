@@ -1,6 +1,7 @@
 """Why does guidance (not) move an action? Trace the guided reverse chain at one state of a guided rollout.
 
-Rolls the guided policy on one case for STEP env steps, then re-runs the chain at that observation with the
+Rolls the guided policy on one case for STEP env steps exactly as `colson eval --seed SEED` plays that case
+(the same per-case noise, the same padded guided batch), then re-runs the chain at that observation with the
 same noise and prints, every few denoising steps, the iterate x_k, the clean-action estimate x0_hat, the cost
 J and its weighted gradient at x0_hat (first term only), the gradient the sampler applies (all terms, taken
 through the noise network to x_k), their cosine, and the applied shift sigma^g_k * grad: a negative cosine means
@@ -20,7 +21,7 @@ import torch
 from colson import api
 from colson.algos.common import obs_to_tensors
 from colson.guidance.costs import build_guidance
-from colson.guidance.rollout import row_noise
+from colson.guidance.rollout import GuidedDiffusionRobot, pad_rows, row_noise
 from colson.policy import load_policy
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import SimParams
@@ -36,6 +37,7 @@ def main() -> None:
     parser.add_argument("--case", type=int, default=0)
     parser.add_argument("--step", type=int, default=10, help="env steps to roll before tracing")
     parser.add_argument("--every", type=int, default=10, help="print every n-th denoising step (and the last 5)")
+    parser.add_argument("--seed", type=int, default=0, help="evaluation seed, as colson eval --seed")
     args = parser.parse_args()
 
     torch.set_num_threads(1)
@@ -44,14 +46,16 @@ def main() -> None:
     terms = api.parse_guidance(args.guidance)
     env = BatchedCrowdEnv(params, 1, split=args.split, first_case=args.case)
     obs = env.reset()
-    rng = [np.random.default_rng(args.case)]
+    rng = [np.random.default_rng([args.seed, args.case])]  # colson.eval.rollouts' per-case generator
+    robot = GuidedDiffusionRobot(policy, terms)
     num_steps = policy.actor.schedule.num_steps
     for t in range(args.step):
-        obs, _, terminated, truncated, _ = env.step(policy.act(obs, guidance=build_guidance(terms, obs, params),
-                                                               noise=row_noise(rng, num_steps)))
+        obs, _, terminated, truncated, _ = env.step(robot.act(obs, None, env.crowd, rng))
         if terminated[0] or truncated[0]:
             raise SystemExit(f"the episode ended at step {t + 1}; choose --step <= {t}")
 
+    noise = row_noise(rng, num_steps)
+    obs, noise = pad_rows(obs, noise)  # row 0 is the traced robot
     guidance = build_guidance(terms, obs, params)
     first_cost, first_weight = guidance[0]
     sched = policy.actor.schedule
@@ -75,7 +79,6 @@ def main() -> None:
               f"{fmt(g):>16} {cos:5.2f} {fmt(sigma * g):>16}")
 
     t = obs_to_tensors(obs)
-    noise = row_noise(rng, num_steps)
     with torch.no_grad():
         guided = policy.actor.sample(t.robot, t.humans, t.mask, noise=noise, guidance=guidance,
                                      noise_scale=policy.noise_scale, on_guided_step=show)

@@ -67,6 +67,15 @@ a different episode, so a case's result would depend on its batch (a one-case `c
 case in `colson eval`)."""
 
 
+def pad_rows(obs, noise: torch.Tensor):
+    """(obs, noise) padded to GUIDED_MIN_ROWS rows with copies of row 0; unchanged if already that long."""
+    b = obs.batch_size
+    if b >= GUIDED_MIN_ROWS:
+        return obs, noise
+    rows = np.concatenate([np.arange(b), np.zeros(GUIDED_MIN_ROWS - b, dtype=np.int64)])
+    return obs[rows], noise[:, torch.as_tensor(rows)]
+
+
 class GuidedDiffusionRobot:
     """`colson.eval.rollouts.RobotPolicy` over a `colson.policy.DiffusionPolicy`, with optional guidance.
 
@@ -102,7 +111,6 @@ class GuidedDiffusionRobot:
         if not guidance:
             return self.policy.act(obs, noise=noise)
         if b < GUIDED_MIN_ROWS:
-            rows = np.concatenate([np.arange(b), np.zeros(GUIDED_MIN_ROWS - b, dtype=np.int64)])
-            obs, noise = obs[rows], noise[:, torch.as_tensor(rows)]
+            obs, noise = pad_rows(obs, noise)
             guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
         return self.policy.act(obs, guidance=guidance, noise=noise)[:b]
