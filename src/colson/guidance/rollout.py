@@ -107,10 +107,8 @@ class GuidedDiffusionRobot:
         if len(rngs) != b:
             raise ValueError(f"need one generator per row: {b} rows, {len(rngs)} generators")
         noise = row_noise(rngs, self.policy.actor.schedule.num_steps, self.policy.actor.action_dim)
-        guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
-        if not guidance:
+        if not any(weight > 0 for _, weight in self.terms):  # build_guidance would drop every term
             return self.policy.act(obs, noise=noise)
-        if b < GUIDED_MIN_ROWS:
-            obs, noise = pad_rows(obs, noise)
-            guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
+        obs, noise = pad_rows(obs, noise)
+        guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
         return self.policy.act(obs, guidance=guidance, noise=noise)[:b]
