@@ -152,3 +152,19 @@ def test_env_snapshots_from_before_per_pedestrian_speeds_restore_at_v_pref():
     training.restore_env(fresh, saved)
     assert np.array_equal(fresh.state.human_pos, env.state.human_pos)
     assert np.all(fresh.state.human_speed == TINY.sim.human_v_pref)
+
+
+def test_dipo_trains_in_the_same_loop_resumes_exactly_and_ships_a_posterior_mean_policy(tmp_path):
+    cfg = dataclasses.replace(TINY, algo="dipo", checkpoint_every_episodes=10, critic_warm_start_updates=4)
+    training.train(dataclasses.replace(cfg, num_episodes=20), tmp_path / "short", progress=False)
+    best = training.train(training.load_run_config(tmp_path / "short"), tmp_path / "short", resume=True,
+                          progress=False, extend_to=cfg.num_episodes)
+    training.train(cfg, tmp_path / "long", progress=False)
+    _assert_same_final_state(tmp_path / "long", tmp_path / "short")
+    replay = np.load(tmp_path / "long" / "last.replay.npz")
+    improved = np.any(replay["col.memory_action"] != replay["col.action"], axis=-1)
+    assert 0 < improved.mean() < 1  # the action gradient rewrote the memory rows it was given
+    rows = _rows(tmp_path / "long" / "progress.csv")
+    assert all(r["alpha"] == "nan" for r in rows) and all(np.isfinite(float(r["critic_loss"])) for r in rows)
+    policy = load_policy(best)
+    assert policy.noise_scale == 0.0 and policy.config.algo == "dipo"

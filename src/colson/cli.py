@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from colson.algos import ALGOS
 from colson.sim.state import HUMAN_MODELS, KINEMATICS, SCENARIOS, SPLITS
 
 
@@ -147,7 +148,7 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
 
 
 @main.command("train")
-@click.option("--algo", type=click.Choice(["qsm", "qsm-a"]), default="qsm-a", show_default=True)
+@click.option("--algo", type=click.Choice(list(ALGOS)), default="qsm-a", show_default=True)
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False), default=None,
               help="YAML TrainConfig [configs/ALGO.yaml defaults].")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -158,7 +159,7 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
               help="Continue the run in this folder from its last checkpoint.")
 @click.option("--progress/--no-progress", default=True)
 def train_cmd(algo, config_path, seed, episodes, out, resume_dir, progress):
-    """Train a diffusion policy with Q-score matching (qsm) or annealed QSM (qsm-a)."""
+    """Train a diffusion policy: Q-score matching (qsm), annealed QSM (qsm-a) or the DIPO baseline (dipo)."""
     from colson import api
 
     try:

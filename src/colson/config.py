@@ -16,10 +16,11 @@ from pathlib import Path
 
 import yaml
 
+from colson.algos import ALGOS
+from colson.algos.dipo import DIPOConfig
 from colson.algos.qsm import QSMConfig
 from colson.sim.state import SPLIT_SIZE, SimParams
 
-ALGOS = ("qsm", "qsm-a")
 
 
 class ConfigError(ValueError):
@@ -187,13 +188,16 @@ class TrainConfig:
     """One training run: environment, algorithm, loop. Defaults are the shipped QSM-A CPU configuration."""
 
     algo: str = "qsm-a"
-    """qsm (fixed alpha) or qsm-a (alpha annealed linearly); a label, the alpha fields decide."""
+    """qsm (fixed alpha) or qsm-a (alpha annealed linearly; for these two a label, the alpha fields decide), or
+    the baseline dipo."""
     seed: int = 0
     """Seeds networks, sampling, minibatches and the training case range."""
     sim: SimParams = field(default_factory=SimParams)
     """Training episode distribution (paper: visible circle crossing, 5 ORCA pedestrians)."""
     qsm: QSMConfig = field(default_factory=QSMConfig)
-    """Algorithm and network shapes."""
+    """Network shapes, optimisers, batch size, discount and QSM's alpha: shared by every diffusion learner."""
+    dipo: DIPOConfig = field(default_factory=DIPOConfig)
+    """DIPO's own fields (used only with algo dipo)."""
     num_episodes: int = 100_000
     """Online training episodes (paper: 100,000), counted after the pre-fill."""
     prefill_episodes: int = 2000

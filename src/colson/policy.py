@@ -70,7 +70,9 @@ class DiffusionPolicy:
             raise ckpt.CheckpointError(f"{path} holds no actor weights")
         actor = DiffusionActor(cfg.qsm.denoiser, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
         ckpt.load_module(actor, actor_state, "actor", path)
-        return cls(actor, cfg, seed=seed, name=name or path.stem)
+        # Each learner is evaluated as it validates: DIPO with the posterior-mean chain, QSM with DDPM noise.
+        noise_scale = cfg.dipo.eval_noise_scale if cfg.algo == "dipo" else 1.0
+        return cls(actor, cfg, seed=seed, name=name or path.stem, noise_scale=noise_scale)
 
     def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
             deterministic: bool = True, noise: torch.Tensor | None = None) -> np.ndarray:

@@ -2,8 +2,12 @@
 
     pre-fill: run the ORCA robot until `prefill_episodes` episodes have finished, storing every transition
     loop:     act on all B envs with the diffusion policy (+ exploration noise) -> env.step -> store transitions
-              -> for every finished episode, `updates_per_episode` gradient updates on uniform minibatches
+              -> for every finished episode, `updates_per_episode` learner steps on uniform minibatches
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
+
+The learner (`make_learner`: `colson.algos.qsm.QSM` or the baseline `colson.algos.dipo.DIPO`) supplies the
+loop interface: act, train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start
+steps and its state dict.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
 success and collision, timeouts bootstrap.
@@ -37,6 +41,7 @@ import torch
 from colson import checkpoint as ckpt
 from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, make_batch, obs_to_tensors, pad_humans,
                                  returns_to_go, transition_columns, velocity_to_action)
+from colson.algos.dipo import DIPO
 from colson.algos.qsm import QSM
 from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
 from colson.io import atomic_write_text, folder_lock
@@ -133,7 +138,7 @@ def restore_env(env: BatchedCrowdEnv, saved: dict[str, torch.Tensor]) -> tuple[O
 
 
 @torch.inference_mode()
-def validate(algo: QSM, cfg: TrainConfig) -> dict[str, float]:
+def validate(algo: QSM | DIPO, cfg: TrainConfig) -> dict[str, float]:
     """One episode on each of the first `val_episodes` val cases with the full chain, no exploration noise."""
     n = cfg.val_episodes
     env = BatchedCrowdEnv(cfg.sim, n, seed=0, split="val", first_case=0)
@@ -167,13 +172,13 @@ def validate(algo: QSM, cfg: TrainConfig) -> dict[str, float]:
 # Files
 
 
-def save_policy(path: Path, algo: QSM, cfg: TrainConfig, extra: dict) -> Path:
+def save_policy(path: Path, algo: QSM | DIPO, cfg: TrainConfig, extra: dict) -> Path:
     """Actor-only checkpoint loadable by colson.policy.DiffusionPolicy."""
     return ckpt.save(path, {"actor": algo.eval_actor.state_dict()},
                      {"kind": "policy", "config": to_dict(cfg), **extra})
 
 
-def _save_training(path: Path, algo: QSM, cfg: TrainConfig, loop: LoopState, rng: np.random.Generator,
+def _save_training(path: Path, algo: QSM | DIPO, cfg: TrainConfig, loop: LoopState, rng: np.random.Generator,
                    env: BatchedCrowdEnv, episode_ids: np.ndarray, recent: deque, replay: ReplayBuffer) -> Path:
     state = {"algo": algo.state_dict(), "env": env_state(env, episode_ids)}
     meta = {"kind": "training", "config": to_dict(cfg),
@@ -236,19 +241,26 @@ class _Signals:
 # The loop
 
 
+def make_learner(cfg: TrainConfig, spec: ObsSpec) -> QSM | DIPO:
+    """The learner of `cfg.algo`: QSM (qsm, qsm-a) or DIPO (dipo), freshly initialised from `cfg.seed`."""
+    if cfg.algo == "dipo":
+        return DIPO(cfg.qsm, cfg.dipo, spec, seed=cfg.seed)
+    return QSM(cfg.qsm, spec, seed=cfg.seed)
+
+
 def _store(replay: ReplayBuffer, obs: Observation, action: np.ndarray, reward, next_obs: Observation, terminated,
-           truncated, episode_ids: np.ndarray, steps: np.ndarray) -> None:
+           truncated, episode_ids: np.ndarray, steps: np.ndarray, extra: dict[str, np.ndarray]) -> None:
     slots = replay.columns["mask"][0][0]
     humans, mask = pad_humans(obs.humans, obs.mask, slots)
     next_humans, next_mask = pad_humans(next_obs.humans, next_obs.mask, slots)
     replay.add(robot=obs.robot, humans=humans, mask=mask, action=action.astype(np.float32),
                reward=np.asarray(reward, np.float32), next_robot=next_obs.robot, next_humans=next_humans,
                next_mask=next_mask, terminated=np.asarray(terminated, bool), truncated=np.asarray(truncated, bool),
-               episode_id=episode_ids.copy(), step_idx=(steps - 1).astype(np.int32))
+               episode_id=episode_ids.copy(), step_idx=(steps - 1).astype(np.int32), **extra)
 
 
 def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
-             episode_ids: np.ndarray, loop: LoopState) -> Observation:
+             episode_ids: np.ndarray, loop: LoopState, algo: QSM | DIPO) -> Observation:
     """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
     done = 0
     v_pref = cfg.sim.robot_v_pref
@@ -257,7 +269,8 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
         action = velocity_to_action(vel, v_pref)
         obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
         pin_torch_threads(cfg.torch_threads)
-        _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"])
+        _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"],
+               algo.replay_rows(action))
         ended = term | trunc
         done += int(ended.sum())
         k = int(ended.sum())
@@ -267,10 +280,10 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
     return obs
 
 
-def _warm_start_critic(algo: QSM, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
-    """Regress the critics onto the pre-filled demonstrations' discounted returns, then fit the score network to
-    the warm critics (Eq. 6 at the starting alpha) for as many steps, so that the first online episodes already
-    follow them. No-op with 0 updates.
+def _warm_start_critic(algo: QSM | DIPO, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
+    """Regress the critics onto the pre-filled demonstrations' discounted returns, then as many actor steps
+    (QSM: the score network fitted to the warm critics, Eq. 6 at the starting alpha; DIPO: behaviour cloning of
+    the demonstrations), so that the first online episodes already follow them. No-op with 0 updates.
     """
     if cfg.critic_warm_start_updates <= 0:
         return
@@ -281,12 +294,12 @@ def _warm_start_critic(algo: QSM, replay: ReplayBuffer, cfg: TrainConfig, rng: n
         algo.critic_warm_start(make_batch(replay.get(idx)), torch.as_tensor(returns[idx], dtype=torch.float32))
     for _ in range(cfg.critic_warm_start_updates):
         batch = replay.sample(cfg.qsm.batch_size, rng)
-        algo.score_update(batch.obs, batch.action)
+        algo.actor_warm_start(batch.obs, batch.action)
 
 
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
           extend_to: int | None = None) -> Path:
-    """Train QSM / QSM-A and keep the best actor by validation success.
+    """Train a diffusion learner (QSM, QSM-A or DIPO, by cfg.algo) and keep the best actor by val success.
 
     Args:
         cfg: the run's configuration (written to out_dir/config.yaml; on resume it must equal that file).
@@ -325,10 +338,10 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
     torch.set_num_threads(cfg.torch_threads)
 
     spec = ObsSpec.from_sim(cfg.sim)
-    algo = QSM(cfg.qsm, spec, seed=cfg.seed)
+    algo = make_learner(cfg, spec)
     rng = np.random.default_rng([cfg.seed, 17])
     env = BatchedCrowdEnv(cfg.sim, cfg.num_envs, seed=cfg.seed, split="train")
-    replay = ReplayBuffer(cfg.replay_capacity, transition_columns(cfg.sim.num_humans, spec))
+    replay = ReplayBuffer(cfg.replay_capacity, transition_columns(cfg.sim.num_humans, spec, algo.replay_columns))
     loop = LoopState(next_log=cfg.log_every_episodes, next_val=cfg.val_every_episodes or -1,
                      next_ckpt=cfg.checkpoint_every_episodes)
     recent: deque = deque(maxlen=cfg.success_window)
@@ -350,9 +363,9 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
         obs = env.reset()
         episode_ids = np.arange(cfg.num_envs, dtype=np.int64)
         loop.next_episode_id = cfg.num_envs
-        obs = _prefill(env, obs, replay, cfg, episode_ids, loop)
+        obs = _prefill(env, obs, replay, cfg, episode_ids, loop, algo)
         _warm_start_critic(algo, replay, cfg, rng)
-    algo.alpha = cfg.qsm.alpha_at(loop.episodes)
+    algo.set_progress(loop.episodes)
 
     log = _CsvLog(out / "progress.csv", CSV_FIELDS)
     val_log = _CsvLog(out / "val.csv", VAL_FIELDS)
@@ -375,7 +388,8 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
                 action = algo.act(obs_to_tensors(obs), deterministic=False)
                 obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
                 pin_torch_threads(cfg.torch_threads)
-                _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"])
+                _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"],
+                       algo.replay_rows(action))
                 loop.env_steps += cfg.num_envs
                 ended = term | trunc
                 k = int(ended.sum())
@@ -388,12 +402,12 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
                     if bar is not None:
                         bar.update(min(k, cfg.num_episodes - bar.n))
                     # One (or updates_per_episode) gradient update per finished episode, with alpha of Eq. (8).
-                    algo.alpha = cfg.qsm.alpha_at(loop.episodes)
+                    algo.set_progress(loop.episodes)
                     loop.update_credit += k * cfg.updates_per_episode
                     n_up = int(loop.update_credit)
                     loop.update_credit -= n_up
                     for _ in range(n_up):
-                        metrics = algo.update(replay.sample(cfg.qsm.batch_size, rng))
+                        metrics = algo.train_step(replay, rng)
                         for key, v in metrics.items():
                             sums[key] = sums.get(key, 0.0) + v
                         n_sums += 1
@@ -467,7 +481,7 @@ def _log_row(loop: LoopState, recent: deque, sums: dict, n: int, ep_steps: list,
     return row
 
 
-def _validate_and_select(algo: QSM, cfg: TrainConfig, loop: LoopState, best_path: Path, val_log: _CsvLog,
+def _validate_and_select(algo: QSM | DIPO, cfg: TrainConfig, loop: LoopState, best_path: Path, val_log: _CsvLog,
                          writer, bar) -> None:
     val = validate(algo, cfg)
     key = [val["val_success"], -val["val_collision"], -val["val_time"]]

@@ -256,6 +256,21 @@ def make_batch(rows: dict[str, np.ndarray], device: str | torch.device = "cpu") 
 # Targets
 
 
+def regress_critics(critic, critic_targ, optimiser, batch: Batch, returns: torch.Tensor) -> float:
+    """One step of both critics onto Monte Carlo returns of demonstrations, targets synced (critic warm start).
+
+    The imitation phase CrowdNav runs on its 2000 ORCA episodes before RL, applied to the critics: it gives
+    the bootstrap values that already know how far the goal is, instead of ~0 everywhere.
+    """
+    q1, q2 = critic(batch.obs.robot, batch.obs.humans, batch.obs.mask, batch.action)
+    loss = torch.nn.functional.mse_loss(q1, returns) + torch.nn.functional.mse_loss(q2, returns)
+    optimiser.zero_grad(set_to_none=True)
+    loss.backward()
+    optimiser.step()
+    critic_targ.load_state_dict(critic.state_dict())
+    return float(loss.detach())
+
+
 @torch.no_grad()
 def polyak(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None:
     """theta' <- (1 - tau) theta' + tau theta, in place."""

@@ -43,7 +43,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import Batch, ObsSpec, ObsTensors, polyak
+from colson.algos.common import Batch, ObsSpec, ObsTensors, ReplayBuffer, polyak, regress_critics
 from colson.nets.critic import CriticConfig, TwinCritic
 from colson.nets.denoiser import DenoiserConfig, DiffusionActor
 from colson.nets.gnn import GNNConfig
@@ -228,18 +228,29 @@ class QSM:
         return {"score_loss": float(score_loss.detach()), "grad_q_norm": float(grad_q.norm(dim=-1).mean())}
 
     def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
-        """One regression step of both critics onto Monte Carlo returns of demonstrations, targets synced.
+        """One critic regression step onto demonstration returns (`colson.algos.common.regress_critics`)."""
+        return regress_critics(self.critic, self.critic_targ, self.critic_opt, batch, returns)
 
-        The imitation phase CrowdNav runs on its 2000 ORCA episodes before RL, applied to the critics: it gives
-        the bootstrap of Eq. (2) values that already know how far the goal is, instead of ~0 everywhere.
-        """
-        q1, q2 = self.critic(batch.obs.robot, batch.obs.humans, batch.obs.mask, batch.action)
-        loss = F.mse_loss(q1, returns) + F.mse_loss(q2, returns)
-        self.critic_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.critic_opt.step()
-        self.critic_targ.load_state_dict(self.critic.state_dict())
-        return float(loss.detach())
+    def actor_warm_start(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
+        """Fit the score network to the warm critics (Eq. 6 at the starting alpha) on demonstration states."""
+        return self.score_update(s, a)
+
+    # Loop interface (colson.training): the replay layout, the per-episode schedule, one training step.
+    @property
+    def replay_columns(self) -> dict[str, tuple[tuple[int, ...], str]]:
+        """No extra replay columns."""
+        return {}
+
+    def replay_rows(self, action: np.ndarray) -> dict[str, np.ndarray]:
+        return {}
+
+    def set_progress(self, episodes: int) -> None:
+        """Eq. (8) after `episodes` finished training episodes."""
+        self.alpha = self.cfg.alpha_at(episodes)
+
+    def train_step(self, replay: ReplayBuffer, rng: np.random.Generator) -> dict[str, float]:
+        """`update` on one uniform minibatch of `replay`."""
+        return self.update(replay.sample(self.cfg.batch_size, rng))
 
     # ----------------------------------------------------------------------------------------------------------
     def state_dict(self) -> dict:

@@ -1,0 +1,249 @@
+"""DIPO: a diffusion policy trained online by action gradient (a COLSON baseline).
+
+Paper: L. Yang, Z. Huang, F. Lei, Y. Zhong, Y. Yang, C. Fang, S. Wen, B. Zhou, Z. Lin, "Policy Representation via
+Diffusion Probability Model for Reinforcement Learning", 2023 (arXiv 2305.13122). Reference code read, not
+copied: `BellmanTimeHut/DIPO` (agent/DiPo.py). Specification: ../shared/reference/algorithms.md, Sec. 2.2.
+
+Objects: the diffusion actor (own GNN, the same network and T-step chain as QSM's), its Polyak target actor, twin
+critics with Polyak targets, and the diffusion memory: the replay column `memory_action`, one improved action per
+transition, initialised to the action taken. One `train_step` on the replay D:
+
+    (1) (s, a, r, s', m) ~ D;  a' ~ pi_target(s')              the target actor's chain (respaced, as QSM's)
+    (2) y = r + gamma^(dt v_pref) m min_i Q'_i(s', a')
+    (3) L_critic = mean_B (Q_1(s, a) - y)^2 + mean_B (Q_2(s, a) - y)^2             Adam, grad norm <= grad_clip
+    (4) an independent batch (s, a~) of the memory; a fresh Adam(lr = action_lr) over a~, K times:
+            g = grad_a~ [-sum_B min_i Q_i(s, a~)],  g <- g min(1, A ratio / |g|_F),  Adam step,  a~ <- clip(a~)
+        and write a~ back to the memory, so improvements accumulate over updates
+    (5) L_bc = mean_B mean_A (eps - eps_theta(sqrt(abar_k) a~ + sqrt(1 - abar_k) eps, k, c(s)))^2,  k ~ U{0..T-1}
+        (plain diffusion behaviour cloning of the improved actions)                 Adam, grad norm <= grad_clip
+    (6) Q'_i <- (1 - tau) Q'_i + tau Q_i;  theta' <- (1 - tau_a) theta' + tau_a theta
+
+Acting samples the online actor's chain with its DDPM noise and no added Gaussian (DIPO acts with rho = 1); the
+shipped policy is the online actor, evaluated with the posterior-mean chain (rho = 0, `eval_noise_scale`), as in
+the DIPO code. Choices for colson: the VP schedule and T = 100 of every colson diffusion policy (DIPO's code uses
+a cosine schedule), the CrowdNav discount, the same critic warm start on the ORCA pre-fill as QSM, and the actor
+warm start is step (5) on the pre-fill's ORCA actions.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from colson.algos.common import Batch, ObsSpec, ObsTensors, ReplayBuffer, make_batch, polyak, regress_critics
+from colson.algos.qsm import QSMConfig
+from colson.nets.critic import TwinCritic
+from colson.nets.denoiser import DiffusionActor
+from colson.nets.schedule import GuidanceTerm, q_sample
+
+MEMORY = "memory_action"
+"""Replay column of the diffusion memory."""
+
+
+@dataclass(frozen=True)
+class DIPOConfig:
+    """DIPO's own hyperparameters (DIPO code defaults). Networks, learning rates, batch size, gamma, tau and the
+    target chain length come from the shared `qsm` section of the training config; its alpha fields are unused."""
+
+    action_lr: float = 0.03
+    """Adam learning rate of the action gradient (4)."""
+    action_gradient_steps: int = 20
+    """K of (4)."""
+    action_grad_ratio: float = 0.1
+    """The action gradient's Frobenius norm over the batch is clipped to action_dim * ratio."""
+    grad_clip: float = 2.0
+    """Global grad-norm clip of the critic and actor steps (0: none)."""
+    actor_target_tau: float = 0.005
+    """Polyak rate of the target actor (6)."""
+    eval_noise_scale: float = 0.0
+    """Chain noise scale of validation and of the shipped policy (DIPO evaluates the posterior-mean chain)."""
+
+    def __post_init__(self) -> None:
+        for name in ("action_lr", "action_grad_ratio"):
+            if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) > 0):
+                raise ValueError(f"dipo.{name} must be a number > 0; got {getattr(self, name)!r}")
+        if not (isinstance(self.action_gradient_steps, int) and self.action_gradient_steps >= 0):
+            raise ValueError(f"dipo.action_gradient_steps must be an integer >= 0; got {self.action_gradient_steps!r}")
+        if not self.grad_clip >= 0:
+            raise ValueError(f"dipo.grad_clip must be >= 0 (0: no clip); got {self.grad_clip!r}")
+        if not 0 < self.actor_target_tau <= 1:
+            raise ValueError(f"dipo.actor_target_tau must be in (0, 1]; got {self.actor_target_tau!r}")
+        if not 0 <= self.eval_noise_scale <= 1:
+            raise ValueError(f"dipo.eval_noise_scale must be in [0, 1]; got {self.eval_noise_scale!r}")
+
+
+class DIPO:
+    """DIPO learner: networks, optimisers, the diffusion memory's layout and the step of Eqs. (1)-(6)."""
+
+    alpha = float("nan")
+    """QSM's alpha has no counterpart here (logged as NaN)."""
+
+    def __init__(self, cfg: QSMConfig, dipo: DIPOConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+        self.cfg = cfg
+        self.dipo = dipo
+        self.spec = obs_spec
+        self.device = torch.device(device)
+        torch.manual_seed(seed)  # network initialisation
+        dims = (obs_spec.robot_dim, obs_spec.human_dim, obs_spec.action_dim)
+        self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)
+        self.actor_targ = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic = TwinCritic(cfg.critic, cfg.gnn, *dims).to(self.device)
+        self.critic_targ = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, eps=1e-5, foreach=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, eps=1e-5, foreach=True)
+        self.target_schedule = self.actor.schedule.respace(cfg.target_sampling_steps)
+        self.discount = cfg.gamma ** (obs_spec.dt * obs_spec.v_pref)
+        self.generator = torch.Generator().manual_seed(seed + 1)
+        self.num_updates = 0
+
+    # ----------------------------------------------------------------------------------------------------------
+    @property
+    def eval_actor(self) -> DiffusionActor:
+        return self.actor
+
+    @property
+    def replay_columns(self) -> dict[str, tuple[tuple[int, ...], str]]:
+        """Extra replay columns: the diffusion memory."""
+        return {MEMORY: ((self.spec.action_dim,), "float32")}
+
+    def replay_rows(self, action: np.ndarray) -> dict[str, np.ndarray]:
+        """Values of the extra columns for newly stored transitions: the memory starts at the action taken."""
+        return {MEMORY: np.asarray(action, np.float32)}
+
+    def set_progress(self, episodes: int) -> None:
+        """Nothing anneals in DIPO."""
+
+    def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence[GuidanceTerm] | None = None,
+            generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
+            averaged: bool = False) -> np.ndarray:
+        """Actions from the online actor's full chain: DDPM noise while training, `eval_noise_scale` when
+        `deterministic` (validation). `averaged` is accepted for the loop's sake; DIPO ships the online actor."""
+        gen = self.generator if generator is None else generator
+        scale = self.dipo.eval_noise_scale if deterministic else 1.0
+        with torch.no_grad() if guidance else torch.inference_mode():
+            a = self.actor.sample(obs.robot, obs.humans, obs.mask, generator=gen, noise=noise, guidance=guidance,
+                                  noise_scale=scale)
+        return a.detach().numpy().astype(np.float32, copy=False)
+
+    # ----------------------------------------------------------------------------------------------------------
+    def train_step(self, replay: ReplayBuffer, rng: np.random.Generator) -> dict[str, float]:
+        """Eqs. (1)-(6) on two minibatches of `replay` (which must hold the memory column); returns metrics."""
+        cfg = self.cfg
+        batch = replay.sample(cfg.batch_size, rng)
+        s, a, r, s2, m = batch.obs, batch.action, batch.reward, batch.next_obs, batch.not_done
+
+        # Eqs. (1)-(2): bootstrap on the target actor's action.
+        with torch.no_grad():
+            a2 = self.actor_targ.sample(s2.robot, s2.humans, s2.mask, schedule=self.target_schedule,
+                                        generator=self.generator)
+            q1_targ, q2_targ = self.critic_targ(s2.robot, s2.humans, s2.mask, a2)
+            target_q = r + self.discount * m * torch.minimum(q1_targ, q2_targ)  # (B,)
+
+        # Eq. (3).
+        q1, q2 = self.critic(s.robot, s.humans, s.mask, a)
+        critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self._clip(self.critic)
+        self.critic_opt.step()
+
+        # Eq. (4): action gradient on an independent memory batch, written back.
+        idx = replay.sample_indices(cfg.batch_size, rng)
+        mem = make_batch(replay.get(idx))
+        improved, q_gain = self.improve_actions(mem.obs, mem.extra[MEMORY])
+        replay.data[MEMORY][idx] = improved.numpy()
+
+        # Eq. (5).
+        metrics = self.bc_update(mem.obs, improved)
+
+        # Eq. (6).
+        polyak(self.critic_targ, self.critic, cfg.tau)
+        polyak(self.actor_targ, self.actor, self.dipo.actor_target_tau)
+        self.num_updates += 1
+        metrics.update(critic_loss=float(critic_loss.detach()), q1=float(q1.detach().mean()),
+                       target_q=float(target_q.mean()), action_q_gain=q_gain)
+        return metrics
+
+    def improve_actions(self, s: ObsTensors, actions: torch.Tensor) -> tuple[torch.Tensor, float]:
+        """Eq. (4): K clipped Adam steps up min_i Q_i(s, .) from `actions` (B, A); returns (new actions in
+        [-1, 1], mean gain of min Q). The critic's weights are left untouched."""
+        dipo = self.dipo
+        with torch.no_grad():
+            c1 = self.critic.q1.encode(s.robot, s.humans, s.mask)
+            c2 = self.critic.q2.encode(s.robot, s.humans, s.mask)
+
+        def min_q(x):
+            return torch.minimum(self.critic.q1.q_from_embedding(c1, x), self.critic.q2.q_from_embedding(c2, x))
+
+        x = actions.detach().clone().requires_grad_(True)
+        with torch.no_grad():
+            q_before = min_q(x).mean()
+        opt = torch.optim.Adam([x], lr=dipo.action_lr, eps=1e-5)
+        max_norm = self.spec.action_dim * dipo.action_grad_ratio
+        for _ in range(dipo.action_gradient_steps):
+            opt.zero_grad(set_to_none=True)
+            (grad,) = torch.autograd.grad(-min_q(x).sum(), x)
+            x.grad = grad * min(1.0, max_norm / (float(grad.norm()) + 1e-6))
+            opt.step()
+            with torch.no_grad():
+                x.clamp_(-1.0, 1.0)
+        x = x.detach()
+        with torch.no_grad():
+            gain = float(min_q(x).mean() - q_before)
+        return x, gain
+
+    def bc_update(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
+        """Eq. (5): one denoising-regression step of the actor onto actions `a` (B, A)."""
+        sched = self.actor.schedule
+        k = torch.randint(0, sched.num_steps, (a.shape[0],), generator=self.generator)  # (B,)
+        eps = torch.randn(a.shape, generator=self.generator)  # (B, A)
+        a_k = q_sample(a, k, eps, sched)
+        cond = self.actor.encoder(s.robot, s.humans, s.mask)  # (B, E)
+        bc_loss = (self.actor.eps_net(a_k, k, cond) - eps).pow(2).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        bc_loss.backward()
+        self._clip(self.actor)
+        self.actor_opt.step()
+        return {"score_loss": float(bc_loss.detach())}
+
+    def actor_warm_start(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
+        """Behaviour cloning of demonstrations, Eq. (5); the target actor follows."""
+        out = self.bc_update(s, a)
+        self.actor_targ.load_state_dict(self.actor.state_dict())
+        return out
+
+    def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
+        """One critic regression step onto demonstration returns, as QSM's."""
+        return regress_critics(self.critic, self.critic_targ, self.critic_opt, batch, returns)
+
+    def _clip(self, module: torch.nn.Module) -> None:
+        if self.dipo.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(module.parameters(), self.dipo.grad_clip)
+
+    # ----------------------------------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(),
+            "actor_targ": self.actor_targ.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_targ": self.critic_targ.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "generator": self.generator.get_state(),
+            "num_updates": int(self.num_updates),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.actor_targ.load_state_dict(state["actor_targ"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_targ.load_state_dict(state["critic_targ"])
+        self.actor_opt.load_state_dict(copy.deepcopy(state["actor_opt"]))
+        self.critic_opt.load_state_dict(copy.deepcopy(state["critic_opt"]))
+        self.generator.set_state(state["generator"])
+        self.num_updates = int(state["num_updates"])

@@ -1,0 +1,109 @@
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from colson.algos.common import ObsSpec, ReplayBuffer, transition_columns
+from colson.algos.dipo import DIPO, MEMORY, DIPOConfig
+from tests.algos.test_qsm import TINY, _batch, _KnownTwin, _obs
+
+torch.set_num_threads(1)
+
+
+def _learner(seed=0, **dipo):
+    return DIPO(TINY, DIPOConfig(**dipo), ObsSpec(), seed=seed)
+
+
+def _replay(algo, n=64, seed=0):
+    replay = ReplayBuffer(256, transition_columns(3, ObsSpec(), algo.replay_columns))
+    b = _batch(n, seed=seed)
+    rows = {"robot": b.obs.robot, "humans": b.obs.humans, "mask": b.obs.mask, "action": b.action,
+            "reward": b.reward, "next_robot": b.next_obs.robot, "next_humans": b.next_obs.humans,
+            "next_mask": b.next_obs.mask, "terminated": b.not_done == 0, "truncated": torch.zeros(n, dtype=bool),
+            "episode_id": torch.zeros(n, dtype=torch.int64), "step_idx": torch.zeros(n, dtype=torch.int32)}
+    rows = {k: v.numpy() for k, v in rows.items()}
+    replay.add(**rows, **algo.replay_rows(rows["action"]))
+    return replay
+
+
+def test_action_gradient_climbs_a_known_q_in_clipped_steps_and_stays_in_the_box():
+    a_star = torch.tensor([2.0, -0.3])  # outside the box in x: the improved actions must stop at x = 1
+    algo = _learner(action_gradient_steps=200)
+    algo.critic = _KnownTwin(a_star)
+    start = torch.rand(32, 2, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    improved, gain = algo.improve_actions(_obs(32), start)
+    assert gain > 0
+    assert improved.abs().max() <= 1.0
+    torch.testing.assert_close(improved, torch.tensor([1.0, -0.3]).expand(32, 2), atol=0.02, rtol=0)
+    # Adam's steps are bounded by about lr per coordinate: K steps move an action at most K * lr.
+    short = _learner(action_gradient_steps=5)
+    short.critic = _KnownTwin(a_star)
+    moved, _ = short.improve_actions(_obs(32), start)
+    assert (moved - start).abs().max() <= 5 * short.dipo.action_lr * 1.01
+    same, gain0 = _learner(action_gradient_steps=0).improve_actions(_obs(32), start)
+    torch.testing.assert_close(same, start, rtol=0, atol=0)
+    assert gain0 == 0.0
+
+
+def test_train_step_writes_improved_actions_back_to_the_sampled_memory_rows_only():
+    algo = _learner()
+    replay = _replay(algo)
+    before = {k: v[: len(replay)].copy() for k, v in replay.data.items()}
+    rng = np.random.default_rng(3)
+    probe = np.random.default_rng(3)
+    probe.integers(0, len(replay), TINY.batch_size)  # the critic batch
+    memory_rows = probe.integers(0, len(replay), TINY.batch_size)
+    metrics = algo.train_step(replay, rng)
+    assert all(np.isfinite(v) for v in metrics.values())
+    after = replay.data[MEMORY][: len(replay)]
+    changed = np.flatnonzero(np.any(after != before[MEMORY], axis=-1))
+    assert len(changed) > 0 and set(changed) <= set(memory_rows)
+    for k in before:
+        if k != MEMORY:
+            np.testing.assert_array_equal(replay.data[k][: len(replay)], before[k], err_msg=k)
+
+
+def test_behaviour_cloning_step_concentrates_the_chain_at_the_demonstrated_action():
+    a_demo = torch.tensor([0.6, -0.4])
+    algo = DIPO(replace(TINY, actor_lr=3e-3), DIPOConfig(), ObsSpec(), seed=0)
+    obs = _obs(64, seed=2)
+    for _ in range(400):
+        algo.bc_update(obs, a_demo.expand(64, 2))
+    actions = algo.act(obs, deterministic=True, generator=torch.Generator().manual_seed(1))
+    assert np.linalg.norm(actions - a_demo.numpy(), axis=-1).mean() < 0.1
+
+
+def test_evaluation_uses_the_posterior_mean_chain():
+    """deterministic=True runs the chain at eval_noise_scale 0: only x_K is drawn, the per-step noise is not."""
+    algo = _learner()
+    obs = _obs(4)
+    noise = torch.randn(TINY.denoiser.num_steps + 1, 4, 2, generator=torch.Generator().manual_seed(1))
+    no_step_noise = noise.clone()
+    no_step_noise[1:] = 0
+    np.testing.assert_array_equal(algo.act(obs, deterministic=True, noise=noise),
+                                  algo.act(obs, deterministic=False, noise=no_step_noise))
+    assert not np.array_equal(algo.act(obs, deterministic=False, noise=noise),
+                              algo.act(obs, deterministic=False, noise=no_step_noise))
+
+
+def test_same_seed_same_updates_and_state_round_trip():
+    runs = []
+    for _ in range(2):
+        algo = _learner(seed=5)
+        replay = _replay(algo)
+        rng = np.random.default_rng(0)
+        runs.append(([algo.train_step(replay, rng) for _ in range(3)], replay.data[MEMORY].copy(), algo))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    clone = _learner(seed=9)
+    clone.load_state_dict(runs[0][2].state_dict())
+    obs = _obs(8)
+    np.testing.assert_array_equal(clone.act(obs), runs[0][2].act(obs))
+
+
+@pytest.mark.parametrize("field,value", [("action_lr", 0.0), ("action_gradient_steps", -1), ("grad_clip", -1.0),
+                                         ("actor_target_tau", 0.0), ("eval_noise_scale", 2.0)])
+def test_bad_config_names_the_field(field, value):
+    with pytest.raises(ValueError, match=f"dipo.{field}"):
+        DIPOConfig(**{field: value})
