@@ -1,6 +1,6 @@
 # colson dipo CPU training, the DIPO baseline on the budget of the shipped QSM-A (qsm-a-cpu-select.yaml): same
-# simulator, networks, pre-fill, critic warm start, 20k episodes x 2 updates and dense validation. The qsm
-# section's alpha fields are unused; DIPO's own fields are in the dipo section (DIPO code defaults).
+# simulator, encoders, critics, pre-fill, critic warm start, 20k episodes x 2 updates and dense validation. The
+# qsm section's alpha fields are unused; DIPO's own fields are in the dipo section.
 algo: dipo
 seed: 0
 sim:
@@ -82,6 +82,16 @@ dipo:
   grad_clip: 2.0
   actor_target_tau: 0.005
   eval_noise_scale: 0.0
+awac:
+  actor:
+    hidden:
+    - 256
+    - 256
+    - 256
+    - 256
+  beta: 2.0
+  actor_lr: 0.0003
+  weight_decay: 0.0001
 num_episodes: 20000
 prefill_episodes: 2000
 critic_warm_start_updates: 3000

@@ -80,6 +80,16 @@ dipo:
   grad_clip: 2.0
   actor_target_tau: 0.005
   eval_noise_scale: 0.0
+awac:
+  actor:
+    hidden:
+    - 256
+    - 256
+    - 256
+    - 256
+  beta: 2.0
+  actor_lr: 0.0003
+  weight_decay: 0.0001
 num_episodes: 100000
 prefill_episodes: 2000
 critic_warm_start_updates: 0

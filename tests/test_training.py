@@ -14,14 +14,15 @@ import torch
 from safetensors.torch import load_file
 
 import colson
-from colson import training
+from colson import api, training
 from colson.algos.qsm import QSMConfig
 from colson.config import TrainConfig, to_yaml
 from colson.io import folder_lock
 from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
 from colson.nets.gnn import GNNConfig
-from colson.policy import load_policy
+from colson.nets.gaussian import GaussianConfig
+from colson.policy import GaussianPolicy, load_policy
 from colson.sim.state import SimParams
 
 TINY = TrainConfig(
@@ -154,17 +155,27 @@ def test_env_snapshots_from_before_per_pedestrian_speeds_restore_at_v_pref():
     assert np.all(fresh.state.human_speed == TINY.sim.human_v_pref)
 
 
-def test_dipo_trains_in_the_same_loop_resumes_exactly_and_ships_a_posterior_mean_policy(tmp_path):
-    cfg = dataclasses.replace(TINY, algo="dipo", checkpoint_every_episodes=10, critic_warm_start_updates=4)
+@pytest.mark.parametrize("algo", ["dipo", "awac"])
+def test_baselines_train_in_the_same_loop_resume_exactly_and_ship_their_policy(tmp_path, algo):
+    cfg = dataclasses.replace(TINY, algo=algo, checkpoint_every_episodes=10, critic_warm_start_updates=4,
+                              awac=dataclasses.replace(TINY.awac, actor=GaussianConfig(hidden=(32, 32))))
     training.train(dataclasses.replace(cfg, num_episodes=20), tmp_path / "short", progress=False)
     best = training.train(training.load_run_config(tmp_path / "short"), tmp_path / "short", resume=True,
                           progress=False, extend_to=cfg.num_episodes)
     training.train(cfg, tmp_path / "long", progress=False)
     _assert_same_final_state(tmp_path / "long", tmp_path / "short")
-    replay = np.load(tmp_path / "long" / "last.replay.npz")
-    improved = np.any(replay["col.memory_action"] != replay["col.action"], axis=-1)
-    assert 0 < improved.mean() < 1  # the action gradient rewrote the memory rows it was given
     rows = _rows(tmp_path / "long" / "progress.csv")
     assert all(r["alpha"] == "nan" for r in rows) and all(np.isfinite(float(r["critic_loss"])) for r in rows)
     policy = load_policy(best)
-    assert policy.noise_scale == 0.0 and policy.config.algo == "dipo"
+    assert policy.config.algo == algo and len(policy.act_one((0, -4, 0, 0, 0, 4, 1.57), [[0.0, 0.0, 0.0, 0.0]])) == 2
+    if algo == "dipo":
+        replay = np.load(tmp_path / "long" / "last.replay.npz")
+        improved = np.any(replay["col.memory_action"] != replay["col.action"], axis=-1)
+        assert 0 < improved.mean() < 1  # the action gradient rewrote the memory rows it was given
+        assert policy.noise_scale == 0.0  # evaluated with the posterior-mean chain, as it validated
+    else:
+        assert isinstance(policy, GaussianPolicy)
+        with pytest.raises(ValueError, match="guidance applies to diffusion policies only"):
+            api.make_policy(str(best), ("wall",))
+        result, _ = api.evaluate(api.EvalSpec(policy=str(best), episodes=2))
+        assert 0.0 <= result["success_rate"] <= 1.0

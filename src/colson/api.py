@@ -100,12 +100,18 @@ def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 
         return BUILTIN_POLICIES[name]()
     import torch
 
+    from colson.eval.rollouts import TrainedRobot
     from colson.guidance.rollout import GuidedDiffusionRobot
-    from colson.policy import load_policy
+    from colson.policy import GaussianPolicy, load_policy
 
     torch.set_num_threads(torch_threads)
-
-    return GuidedDiffusionRobot(load_policy(name), parse_guidance(guidance), name=name)
+    policy = load_policy(name)
+    if isinstance(policy, GaussianPolicy):
+        if guidance:
+            raise ValueError(f"guidance applies to diffusion policies only; {name!r} is a Gaussian policy "
+                             f"({policy.config.algo})")
+        return TrainedRobot(policy, name=name)
+    return GuidedDiffusionRobot(policy, parse_guidance(guidance), name=name)
 
 
 def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[EpisodeRecord]]:

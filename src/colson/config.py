@@ -17,6 +17,7 @@ from pathlib import Path
 import yaml
 
 from colson.algos import ALGOS
+from colson.algos.awac import AWACConfig
 from colson.algos.dipo import DIPOConfig
 from colson.algos.qsm import QSMConfig
 from colson.sim.state import SPLIT_SIZE, SimParams
@@ -189,7 +190,7 @@ class TrainConfig:
 
     algo: str = "qsm-a"
     """qsm (fixed alpha) or qsm-a (alpha annealed linearly; for these two a label, the alpha fields decide), or
-    the baseline dipo."""
+    the baselines dipo and awac."""
     seed: int = 0
     """Seeds networks, sampling, minibatches and the training case range."""
     sim: SimParams = field(default_factory=SimParams)
@@ -198,6 +199,8 @@ class TrainConfig:
     """Network shapes, optimisers, batch size, discount and QSM's alpha: shared by every diffusion learner."""
     dipo: DIPOConfig = field(default_factory=DIPOConfig)
     """DIPO's own fields (used only with algo dipo)."""
+    awac: AWACConfig = field(default_factory=AWACConfig)
+    """AWAC's own fields and Gaussian policy (used only with algo awac)."""
     num_episodes: int = 100_000
     """Online training episodes (paper: 100,000), counted after the pre-fill."""
     prefill_episodes: int = 2000

@@ -1,8 +1,9 @@
-"""Trained diffusion policies: load a checkpoint, act on observations, optionally with guidance.
+"""Trained policies: load a checkpoint, act on observations, diffusion policies optionally with guidance.
 
 `load_policy("qsm-a")` / `load_policy("qsm")` load the shipped policies from `src/colson/pretrained/`;
 any other argument is a path to a `.safetensors` checkpoint (an actor file such as a run's best.safetensors, or
-a full training checkpoint such as last.safetensors).
+a full training checkpoint such as last.safetensors). The checkpoint's training config decides the class:
+`DiffusionPolicy` (qsm, qsm-a, dipo) or `GaussianPolicy` (awac).
 
 Guidance terms are (cost_fn, weight) pairs; cost_fn(x0_hat, k) gets x0_hat (B, 2) in action units, so the
 velocity it stands for is `policy.v_pref * x0_hat` (m/s), and returns a (B,) cost that the sampler lowers.
@@ -17,9 +18,11 @@ import numpy as np
 import torch
 
 from colson import checkpoint as ckpt
+from colson.algos import GAUSSIAN_ALGOS
 from colson.algos.common import action_to_velocity, obs_to_tensors
 from colson.config import TrainConfig, from_dict
 from colson.nets.denoiser import DiffusionActor
+from colson.nets.gaussian import GaussianActor
 from colson.nets.schedule import GuidanceTerm
 from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
 
@@ -27,7 +30,49 @@ PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 SHIPPED = {"qsm-a": "qsm-a.safetensors", "qsm": "qsm.safetensors"}
 
 
-class DiffusionPolicy:
+class _OneObservation:
+    """`act_one` over a batched `act(obs)`."""
+
+    def act_one(self, robot_state, human_states) -> tuple[float, float]:
+        """One action outside the simulator, from world-frame quantities.
+
+        Args:
+            robot_state: (px, py, vx, vy, gx, gy, theta): position, velocity, goal (m, m/s) and heading (rad).
+            human_states: (N, 4) rows (px, py, vx, vy) of the pedestrians, world frame; N may be 0.
+
+        Returns:
+            (vx, vy) in m/s.
+        """
+        px, py, vx, vy, gx, gy, theta = (float(v) for v in robot_state)
+        hs = np.asarray(human_states, dtype=np.float64).reshape(-1, 4)  # (N, 4)
+        robot = np.array([[gx - px, gy - py, vx, vy, theta]], dtype=np.float32)  # (1, 5)
+        humans = (hs - np.array([px, py, vx, vy]))[None].astype(np.float32)  # (1, N, 4)
+        obs = Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
+                          robot_pos=np.array([[px, py]]), wall_point=np.full((1, 2), np.nan),
+                          target_prev_pos=np.full((1, 2), np.nan))
+        v = self.act(obs)[0]
+        return float(v[0]), float(v[1])
+
+
+def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig]:
+    """The actor, of its learner's kind, and the training config of a checkpoint (a policy file or a full
+    training checkpoint)."""
+    state, meta, _ = ckpt.load(path)
+    if "config" not in meta:
+        raise ckpt.CheckpointError(f"{path} has no training config in its sidecar")
+    cfg = from_dict(meta["config"], TrainConfig)
+    actor_state = state.get("actor") if "actor" in state else state.get("algo", {}).get("actor")
+    if actor_state is None:
+        raise ckpt.CheckpointError(f"{path} holds no actor weights")
+    if cfg.algo in GAUSSIAN_ALGOS:
+        actor = GaussianActor(cfg.awac.actor, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
+    else:
+        actor = DiffusionActor(cfg.qsm.denoiser, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
+    ckpt.load_module(actor, actor_state, "actor", path)
+    return actor, cfg
+
+
+class DiffusionPolicy(_OneObservation):
     """A trained actor with its own sampling generator.
 
     Args:
@@ -61,15 +106,9 @@ class DiffusionPolicy:
     @classmethod
     def from_checkpoint(cls, path: str | Path, seed: int = 0, name: str | None = None) -> "DiffusionPolicy":
         path = Path(path)
-        state, meta, _ = ckpt.load(path)
-        if "config" not in meta:
-            raise ckpt.CheckpointError(f"{path} has no training config in its sidecar")
-        cfg = from_dict(meta["config"], TrainConfig)
-        actor_state = state.get("actor") if "actor" in state else state.get("algo", {}).get("actor")
-        if actor_state is None:
-            raise ckpt.CheckpointError(f"{path} holds no actor weights")
-        actor = DiffusionActor(cfg.qsm.denoiser, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
-        ckpt.load_module(actor, actor_state, "actor", path)
+        actor, cfg = _load_actor(path)
+        if not isinstance(actor, DiffusionActor):
+            raise ckpt.CheckpointError(f"{path} holds a Gaussian policy ({cfg.algo}); load it with load_policy")
         # Each learner is evaluated as it validates: DIPO with the posterior-mean chain, QSM with DDPM noise.
         noise_scale = cfg.dipo.eval_noise_scale if cfg.algo == "dipo" else 1.0
         return cls(actor, cfg, seed=seed, name=name or path.stem, noise_scale=noise_scale)
@@ -99,25 +138,41 @@ class DiffusionPolicy:
                 a = (a + self.exploration_std * torch.randn(a.shape, generator=self.generator)).clamp(-1, 1)
         return action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref)
 
-    def act_one(self, robot_state, human_states) -> tuple[float, float]:
-        """One action outside the simulator, from world-frame quantities.
 
-        Args:
-            robot_state: (px, py, vx, vy, gx, gy, theta): position, velocity, goal (m, m/s) and heading (rad).
-            human_states: (N, 4) rows (px, py, vx, vy) of the pedestrians, world frame; N may be 0.
+class GaussianPolicy(_OneObservation):
+    """A trained Gaussian actor (AWAC): acts with its tanh mean, deterministically; no guidance."""
 
-        Returns:
-            (vx, vy) in m/s.
-        """
-        px, py, vx, vy, gx, gy, theta = (float(v) for v in robot_state)
-        hs = np.asarray(human_states, dtype=np.float64).reshape(-1, 4)  # (N, 4)
-        robot = np.array([[gx - px, gy - py, vx, vy, theta]], dtype=np.float32)  # (1, 5)
-        humans = (hs - np.array([px, py, vx, vy]))[None].astype(np.float32)  # (1, N, 4)
-        obs = Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
-                          robot_pos=np.array([[px, py]]), wall_point=np.full((1, 2), np.nan),
-                          target_prev_pos=np.full((1, 2), np.nan))
-        v = self.act(obs)[0]
-        return float(v[0]), float(v[1])
+    def __init__(self, actor: GaussianActor, config: TrainConfig, name: str = "gaussian", num_threads: int | None = 1):
+        self.actor = actor.eval().requires_grad_(False)
+        self.config = config
+        self.name = name
+        self.v_pref = float(config.sim.robot_v_pref)
+        self.dt = float(config.sim.dt)
+        self.num_threads = num_threads
+
+    def reseed(self, seed: int) -> None:
+        """Nothing is drawn at evaluation."""
+
+    def act(self, obs: Observation, guidance=None, deterministic: bool = True, noise=None) -> np.ndarray:
+        """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref, from the mean action."""
+        if guidance:
+            raise ValueError(f"guidance applies to diffusion policies only; {self.name} is a Gaussian policy "
+                             f"({self.config.algo})")
+        if self.num_threads is not None and torch.get_num_threads() != self.num_threads:
+            torch.set_num_threads(self.num_threads)
+        t = obs_to_tensors(obs)
+        with torch.inference_mode():
+            a = self.actor.mean(t.robot, t.humans, t.mask)
+        return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
+
+
+def policy_from_checkpoint(path: str | Path, seed: int = 0, name: str | None = None):
+    """`GaussianPolicy` or `DiffusionPolicy`, as the checkpoint's training config says."""
+    path = Path(path)
+    actor, cfg = _load_actor(path)
+    if isinstance(actor, GaussianActor):
+        return GaussianPolicy(actor, cfg, name=name or path.stem)
+    return DiffusionPolicy.from_checkpoint(path, seed=seed, name=name)
 
 
 def available_policies() -> list[str]:
@@ -125,7 +180,7 @@ def available_policies() -> list[str]:
     return [n for n, f in SHIPPED.items() if (PRETRAINED_DIR / f).is_file()]
 
 
-def load_policy(name_or_path: str | Path, seed: int = 0) -> DiffusionPolicy:
+def load_policy(name_or_path: str | Path, seed: int = 0) -> DiffusionPolicy | GaussianPolicy:
     """Load a shipped policy by name (qsm-a, qsm) or any checkpoint by path.
 
     Raises:
@@ -144,4 +199,4 @@ def load_policy(name_or_path: str | Path, seed: int = 0) -> DiffusionPolicy:
         have = ", ".join(available_policies()) or "none installed yet"
         raise FileNotFoundError(f"no policy {key!r}: give a shipped name ({', '.join(SHIPPED)}; installed: {have}) "
                                 f"or the path of a .safetensors checkpoint")
-    return DiffusionPolicy.from_checkpoint(path, seed=seed)
+    return policy_from_checkpoint(path, seed=seed)

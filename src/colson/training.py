@@ -5,7 +5,8 @@
               -> for every finished episode, `updates_per_episode` learner steps on uniform minibatches
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
 
-The learner (`make_learner`: `colson.algos.qsm.QSM` or the baseline `colson.algos.dipo.DIPO`) supplies the
+The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline, `colson.algos.dipo.DIPO`,
+`colson.algos.awac.AWAC`) supplies the
 loop interface: act, train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start
 steps and its state dict.
 
@@ -41,12 +42,15 @@ import torch
 from colson import checkpoint as ckpt
 from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, make_batch, obs_to_tensors, pad_humans,
                                  returns_to_go, transition_columns, velocity_to_action)
+from colson.algos.awac import AWAC
 from colson.algos.dipo import DIPO
 from colson.algos.qsm import QSM
 from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
 from colson.io import atomic_write_text, folder_lock
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
+
+Learner = QSM | DIPO | AWAC
 
 CSV_FIELDS = ("episodes", "env_steps", "updates", "wall_s", "episodes_per_s", "alpha", "success_rate",
               "collision_rate", "timeout_rate", "episode_steps", "critic_loss", "score_loss", "q1", "target_q",
@@ -138,7 +142,7 @@ def restore_env(env: BatchedCrowdEnv, saved: dict[str, torch.Tensor]) -> tuple[O
 
 
 @torch.inference_mode()
-def validate(algo: QSM | DIPO, cfg: TrainConfig) -> dict[str, float]:
+def validate(algo: Learner, cfg: TrainConfig) -> dict[str, float]:
     """One episode on each of the first `val_episodes` val cases with the full chain, no exploration noise."""
     n = cfg.val_episodes
     env = BatchedCrowdEnv(cfg.sim, n, seed=0, split="val", first_case=0)
@@ -172,13 +176,13 @@ def validate(algo: QSM | DIPO, cfg: TrainConfig) -> dict[str, float]:
 # Files
 
 
-def save_policy(path: Path, algo: QSM | DIPO, cfg: TrainConfig, extra: dict) -> Path:
+def save_policy(path: Path, algo: Learner, cfg: TrainConfig, extra: dict) -> Path:
     """Actor-only checkpoint loadable by colson.policy.DiffusionPolicy."""
     return ckpt.save(path, {"actor": algo.eval_actor.state_dict()},
                      {"kind": "policy", "config": to_dict(cfg), **extra})
 
 
-def _save_training(path: Path, algo: QSM | DIPO, cfg: TrainConfig, loop: LoopState, rng: np.random.Generator,
+def _save_training(path: Path, algo: Learner, cfg: TrainConfig, loop: LoopState, rng: np.random.Generator,
                    env: BatchedCrowdEnv, episode_ids: np.ndarray, recent: deque, replay: ReplayBuffer) -> Path:
     state = {"algo": algo.state_dict(), "env": env_state(env, episode_ids)}
     meta = {"kind": "training", "config": to_dict(cfg),
@@ -241,10 +245,12 @@ class _Signals:
 # The loop
 
 
-def make_learner(cfg: TrainConfig, spec: ObsSpec) -> QSM | DIPO:
-    """The learner of `cfg.algo`: QSM (qsm, qsm-a) or DIPO (dipo), freshly initialised from `cfg.seed`."""
+def make_learner(cfg: TrainConfig, spec: ObsSpec) -> Learner:
+    """The learner of `cfg.algo` (QSM for qsm and qsm-a, DIPO, AWAC), freshly initialised from `cfg.seed`."""
     if cfg.algo == "dipo":
         return DIPO(cfg.qsm, cfg.dipo, spec, seed=cfg.seed)
+    if cfg.algo == "awac":
+        return AWAC(cfg.qsm, cfg.awac, spec, seed=cfg.seed)
     return QSM(cfg.qsm, spec, seed=cfg.seed)
 
 
@@ -260,7 +266,7 @@ def _store(replay: ReplayBuffer, obs: Observation, action: np.ndarray, reward, n
 
 
 def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
-             episode_ids: np.ndarray, loop: LoopState, algo: QSM | DIPO) -> Observation:
+             episode_ids: np.ndarray, loop: LoopState, algo: Learner) -> Observation:
     """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
     done = 0
     v_pref = cfg.sim.robot_v_pref
@@ -280,7 +286,7 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
     return obs
 
 
-def _warm_start_critic(algo: QSM | DIPO, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
+def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
     """Regress the critics onto the pre-filled demonstrations' discounted returns, then as many actor steps
     (QSM: the score network fitted to the warm critics, Eq. 6 at the starting alpha; DIPO: behaviour cloning of
     the demonstrations), so that the first online episodes already follow them. No-op with 0 updates.
@@ -299,7 +305,7 @@ def _warm_start_critic(algo: QSM | DIPO, replay: ReplayBuffer, cfg: TrainConfig,
 
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
           extend_to: int | None = None) -> Path:
-    """Train a diffusion learner (QSM, QSM-A or DIPO, by cfg.algo) and keep the best actor by val success.
+    """Train the learner of cfg.algo (QSM, QSM-A, DIPO, AWAC) and keep the best actor by val success.
 
     Args:
         cfg: the run's configuration (written to out_dir/config.yaml; on resume it must equal that file).
@@ -481,7 +487,7 @@ def _log_row(loop: LoopState, recent: deque, sums: dict, n: int, ep_steps: list,
     return row
 
 
-def _validate_and_select(algo: QSM | DIPO, cfg: TrainConfig, loop: LoopState, best_path: Path, val_log: _CsvLog,
+def _validate_and_select(algo: Learner, cfg: TrainConfig, loop: LoopState, best_path: Path, val_log: _CsvLog,
                          writer, bar) -> None:
     val = validate(algo, cfg)
     key = [val["val_success"], -val["val_collision"], -val["val_time"]]

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from colson.algos.common import ObsSpec, ReplayBuffer, transition_columns
+from colson.algos.common import ObsSpec
 from colson.algos.dipo import DIPO, MEMORY, DIPOConfig
-from tests.algos.test_qsm import TINY, _batch, _KnownTwin, _obs
+from tests.algos.test_learners import replay_for
+from tests.algos.test_qsm import TINY, _KnownTwin, _obs
 
 torch.set_num_threads(1)
 
@@ -16,15 +17,7 @@ def _learner(seed=0, **dipo):
 
 
 def _replay(algo, n=64, seed=0):
-    replay = ReplayBuffer(256, transition_columns(3, ObsSpec(), algo.replay_columns))
-    b = _batch(n, seed=seed)
-    rows = {"robot": b.obs.robot, "humans": b.obs.humans, "mask": b.obs.mask, "action": b.action,
-            "reward": b.reward, "next_robot": b.next_obs.robot, "next_humans": b.next_obs.humans,
-            "next_mask": b.next_obs.mask, "terminated": b.not_done == 0, "truncated": torch.zeros(n, dtype=bool),
-            "episode_id": torch.zeros(n, dtype=torch.int64), "step_idx": torch.zeros(n, dtype=torch.int32)}
-    rows = {k: v.numpy() for k, v in rows.items()}
-    replay.add(**rows, **algo.replay_rows(rows["action"]))
-    return replay
+    return replay_for(algo, n, seed)
 
 
 def test_action_gradient_climbs_a_known_q_in_clipped_steps_and_stays_in_the_box():
@@ -85,21 +78,6 @@ def test_evaluation_uses_the_posterior_mean_chain():
                                   algo.act(obs, deterministic=False, noise=no_step_noise))
     assert not np.array_equal(algo.act(obs, deterministic=False, noise=noise),
                               algo.act(obs, deterministic=False, noise=no_step_noise))
-
-
-def test_same_seed_same_updates_and_state_round_trip():
-    runs = []
-    for _ in range(2):
-        algo = _learner(seed=5)
-        replay = _replay(algo)
-        rng = np.random.default_rng(0)
-        runs.append(([algo.train_step(replay, rng) for _ in range(3)], replay.data[MEMORY].copy(), algo))
-    assert runs[0][0] == runs[1][0]
-    np.testing.assert_array_equal(runs[0][1], runs[1][1])
-    clone = _learner(seed=9)
-    clone.load_state_dict(runs[0][2].state_dict())
-    obs = _obs(8)
-    np.testing.assert_array_equal(clone.act(obs), runs[0][2].act(obs))
 
 
 @pytest.mark.parametrize("field,value", [("action_lr", 0.0), ("action_gradient_steps", -1), ("grad_clip", -1.0),

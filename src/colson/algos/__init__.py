@@ -1,4 +1,7 @@
 """Learners: QSM / QSM-A (the COLSON method) and the baselines that share its loop."""
 
-ALGOS = ("qsm", "qsm-a", "dipo")
+ALGOS = ("qsm", "qsm-a", "dipo", "awac")
 """Names accepted by `colson train --algo` and TrainConfig.algo."""
+
+GAUSSIAN_ALGOS = ("awac",)
+"""Learners whose policy is a Gaussian (`colson.nets.gaussian`), not a diffusion chain: no guidance."""

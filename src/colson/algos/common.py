@@ -5,6 +5,8 @@ Plain functions and one buffer class; every algorithm writes its own update.
 
 from __future__ import annotations
 
+import copy
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -269,6 +271,23 @@ def regress_critics(critic, critic_targ, optimiser, batch: Batch, returns: torch
     optimiser.step()
     critic_targ.load_state_dict(critic.state_dict())
     return float(loss.detach())
+
+
+def learner_state(learner, names: tuple[str, ...]) -> dict:
+    """A learner's checkpoint state: the state dicts of its modules and optimisers `names`, its torch
+    generator and update count (plain tensors and values; see colson.checkpoint)."""
+    return {**{n: getattr(learner, n).state_dict() for n in names}, "generator": learner.generator.get_state(),
+            "num_updates": int(learner.num_updates)}
+
+
+def load_learner_state(learner, state: dict, names: tuple[str, ...]) -> None:
+    """Inverse of `learner_state`. Optimisers keep the given moment tensors rather than copying them, so they
+    get copies: two learners loaded from one state never alias."""
+    for n in names:
+        obj = getattr(learner, n)
+        obj.load_state_dict(copy.deepcopy(state[n]) if isinstance(obj, torch.optim.Optimizer) else state[n])
+    learner.generator.set_state(state["generator"])
+    learner.num_updates = int(state["num_updates"])
 
 
 @torch.no_grad()

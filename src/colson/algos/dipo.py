@@ -35,7 +35,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import Batch, ObsSpec, ObsTensors, ReplayBuffer, make_batch, polyak, regress_critics
+from colson.algos.common import (Batch, ObsSpec, ObsTensors, ReplayBuffer, learner_state, load_learner_state,
+                                 make_batch, polyak, regress_critics)
 from colson.algos.qsm import QSMConfig
 from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
@@ -226,24 +227,11 @@ class DIPO:
             torch.nn.utils.clip_grad_norm_(module.parameters(), self.dipo.grad_clip)
 
     # ----------------------------------------------------------------------------------------------------------
+    STATE = ("actor", "actor_targ", "critic", "critic_targ", "actor_opt", "critic_opt")
+    """Modules and optimisers in the checkpoint."""
+
     def state_dict(self) -> dict:
-        return {
-            "actor": self.actor.state_dict(),
-            "actor_targ": self.actor_targ.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_targ": self.critic_targ.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "generator": self.generator.get_state(),
-            "num_updates": int(self.num_updates),
-        }
+        return learner_state(self, self.STATE)
 
     def load_state_dict(self, state: dict) -> None:
-        self.actor.load_state_dict(state["actor"])
-        self.actor_targ.load_state_dict(state["actor_targ"])
-        self.critic.load_state_dict(state["critic"])
-        self.critic_targ.load_state_dict(state["critic_targ"])
-        self.actor_opt.load_state_dict(copy.deepcopy(state["actor_opt"]))
-        self.critic_opt.load_state_dict(copy.deepcopy(state["critic_opt"]))
-        self.generator.set_state(state["generator"])
-        self.num_updates = int(state["num_updates"])
+        load_learner_state(self, state, self.STATE)

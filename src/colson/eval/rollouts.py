@@ -49,6 +49,17 @@ class ConstantVelocityRobot:
         return d / np.maximum(n, 1e-9) * np.minimum(n / crowd.params.dt, crowd.params.robot_v_pref)
 
 
+class TrainedRobot:
+    """A deterministic trained policy (`colson.policy.GaussianPolicy`) as a rollout policy: obs -> velocities."""
+
+    def __init__(self, policy, name: str | None = None):
+        self.policy = policy
+        self.name = name or policy.name
+
+    def act(self, obs, state, crowd, rngs):
+        return self.policy.act(obs)
+
+
 def run_episodes(policy: RobotPolicy, params: SimParams, cases, split: str = "test", batch_size: int = 256,
                  seed: int = 0, progress=None) -> list[EpisodeRecord]:
     """Play each case once and return the records in case order.

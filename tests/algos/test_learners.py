@@ -1,0 +1,72 @@
+"""Contracts every learner of the training loop keeps (QSM and the baselines)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from colson.algos.awac import AWAC, AWACConfig
+from colson.algos.common import ObsSpec, ReplayBuffer, transition_columns
+from colson.algos.dipo import DIPO, DIPOConfig
+from colson.algos.qsm import QSM
+from colson.nets.gaussian import GaussianConfig
+from tests.algos.test_qsm import TINY, _batch, _obs
+
+torch.set_num_threads(1)
+
+LEARNERS = {
+    "qsm": lambda cfg, seed: QSM(cfg, ObsSpec(), seed=seed),
+    "dipo": lambda cfg, seed: DIPO(cfg, DIPOConfig(action_gradient_steps=3), ObsSpec(), seed=seed),
+    "awac": lambda cfg, seed: AWAC(cfg, AWACConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
+}
+
+
+def replay_for(learner, n=64, seed=0) -> ReplayBuffer:
+    """A small replay of random transitions with the learner's extra columns."""
+    replay = ReplayBuffer(256, transition_columns(3, ObsSpec(), learner.replay_columns))
+    b = _batch(n, seed=seed)
+    rows = {"robot": b.obs.robot, "humans": b.obs.humans, "mask": b.obs.mask, "action": b.action,
+            "reward": b.reward, "next_robot": b.next_obs.robot, "next_humans": b.next_obs.humans,
+            "next_mask": b.next_obs.mask, "terminated": b.not_done == 0, "truncated": torch.zeros(n, dtype=bool),
+            "episode_id": torch.zeros(n, dtype=torch.int64), "step_idx": torch.zeros(n, dtype=torch.int32)}
+    rows = {k: v.numpy() for k, v in rows.items()}
+    replay.add(**rows, **learner.replay_rows(rows["action"]))
+    return replay
+
+
+@pytest.mark.parametrize("name", LEARNERS)
+def test_same_seed_gives_identical_steps_and_actions(name):
+    runs = []
+    for _ in range(2):
+        learner = LEARNERS[name](TINY, 7)
+        replay, rng = replay_for(learner), np.random.default_rng(0)
+        metrics = [learner.train_step(replay, rng) for _ in range(3)]
+        runs.append((metrics, learner.act(_obs(4))))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+@pytest.mark.parametrize("name", LEARNERS)
+def test_state_round_trip_gives_identical_actions_and_steps(name):
+    a = LEARNERS[name](TINY, 1)
+    replay = replay_for(a)
+    a.train_step(replay, np.random.default_rng(0))
+    b = LEARNERS[name](TINY, 2)
+    b.load_state_dict(a.state_dict())
+    np.testing.assert_array_equal(a.act(_obs(8)), b.act(_obs(8)))
+    np.testing.assert_array_equal(a.act(_obs(8), deterministic=True), b.act(_obs(8), deterministic=True))
+    replay_a, replay_b = replay_for(a, seed=3), replay_for(b, seed=3)
+    assert a.train_step(replay_a, np.random.default_rng(5)) == b.train_step(replay_b, np.random.default_rng(5))
+
+
+@pytest.mark.parametrize("name", LEARNERS)
+def test_steps_on_a_fixed_replay_stay_finite_and_lower_the_critic_loss(name):
+    learner = LEARNERS[name](replace(TINY, critic_lr=3e-3), 0)
+    replay, rng = replay_for(learner, n=32), np.random.default_rng(0)
+    steps = [learner.train_step(replay, rng) for _ in range(100)]
+    assert all(np.isfinite(v) for m in steps for v in m.values())
+    losses = [m["critic_loss"] for m in steps]
+    assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:5])
+    actions = learner.act(_obs(16))
+    assert actions.shape == (16, 2) and np.abs(actions).max() <= 1.0
