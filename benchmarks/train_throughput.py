@@ -1,8 +1,9 @@
-"""Training and sampling throughput of the shipped QSM-A configuration.
+"""Training and sampling throughput of the shipped QSM-A configuration (or of any training config).
 
 Prints, for the shipped config (configs/qsm-a-cpu.yaml, the one that trained the shipped QSM-A policy):
   * collection: env steps/s with the batched policy (num_envs at once, full 100-step chain, exploration on);
-  * updates/s of QSM.update at the configured batch size;
+  * updates/s of the learner's train_step at the configured batch size; for a baseline's config
+    (--config configs/dipo-cpu.yaml, awac-cpu.yaml) also its ratio to a QSM update on the same replay;
   * the projected wall time of the full run;
   * action sampling with the full 100-step chain: latency for one robot and actions/s for 256 environments at
     once, each beside a plain sampler measured in the same run (one environment at a time, the encoder and the
@@ -13,7 +14,7 @@ Prints, for the shipped config (configs/qsm-a-cpu.yaml, the one that trained the
 
 Fixed seeds; warm-up excluded; the machine is shared, so the load average is printed with the numbers.
 
-    PYTHONPATH=src python benchmarks/train_throughput.py [--quick]
+    PYTHONPATH=src python benchmarks/train_throughput.py [--quick] [--config CONFIG]
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from colson.algos.qsm import QSM
 from colson.config import TrainConfig, from_yaml
 from colson.nets.denoiser import BoundNoiseNet, DenoiserConfig, DiffusionActor
 from colson.sim.env import BatchedCrowdEnv
-from colson.training import pin_torch_threads
+from colson.training import make_learner, pin_torch_threads
 
 
 def _timeit(fn, reps: int) -> float:
@@ -107,19 +108,21 @@ def main() -> None:
     # Replay filled with ORCA transitions, as after the pre-fill.
     env = BatchedCrowdEnv(cfg.sim, 256, seed=0)
     obs = env.reset()
-    replay = ReplayBuffer(200_000, transition_columns(cfg.sim.num_humans, spec))
+    algo = make_learner(cfg, spec)
+    replay = ReplayBuffer(200_000, transition_columns(cfg.sim.num_humans, spec, algo.replay_columns))
     for _ in range(60):
         vel = env.orca_actions()
         obs2, r, te, tr, info = env.step(vel)
         f = info["final_obs"]
-        replay.add(robot=obs.robot, humans=obs.humans, mask=obs.mask, action=velocity_to_action(vel, 1.0),
+        action = velocity_to_action(vel, 1.0)
+        replay.add(robot=obs.robot, humans=obs.humans, mask=obs.mask, action=action,
                    reward=r.astype(np.float32), next_robot=f.robot, next_humans=f.humans, next_mask=f.mask,
-                   terminated=te, truncated=tr, episode_id=np.zeros(256, np.int64), step_idx=np.zeros(256, np.int32))
+                   terminated=te, truncated=tr, episode_id=np.zeros(256, np.int64), step_idx=np.zeros(256, np.int32),
+                   **algo.replay_rows(action))
         obs = obs2
     pin_torch_threads(cfg.torch_threads)
     sample_obs = obs
 
-    algo = QSM(cfg.qsm, spec, seed=0)
     rng = np.random.default_rng(0)
 
     # Collection on the shipped number of envs.
@@ -136,15 +139,22 @@ def main() -> None:
 
     t_collect = _timeit(collect, 2) / steps
     env_sps = cfg.num_envs / t_collect
-    t_update = _timeit(lambda: algo.update(replay.sample(cfg.qsm.batch_size, rng)), reps * 2)
+    t_update = _timeit(lambda: algo.train_step(replay, rng), reps * 2)
     print(f"collect: {env_sps:,.0f} env steps/s ({1e3 * t_collect:.1f} ms per batched step of {cfg.num_envs} envs)")
-    print(f"update:  {1 / t_update:.1f} updates/s ({1e3 * t_update:.1f} ms at batch {cfg.qsm.batch_size})")
+    print(f"update:  {1 / t_update:.1f} updates/s ({1e3 * t_update:.1f} ms at batch {cfg.qsm.batch_size}, {cfg.algo})")
+    if not isinstance(algo, QSM):  # a baseline: its update against QSM's on the same replay, in this run
+        qsm = QSM(cfg.qsm, spec, seed=0)
+        t_qsm = _timeit(lambda: qsm.train_step(replay, rng), reps * 2)
+        print(f"update:  {cfg.algo} takes {t_update / t_qsm:.2f}x a QSM update ({1e3 * t_qsm:.1f} ms)")
     for length in (40, 60):
         per_episode = length / env_sps + cfg.updates_per_episode * t_update
         hours = cfg.num_episodes * per_episode / 3600
         print(f"projected run: {cfg.num_episodes:,} episodes x {length} steps -> {1 / per_episode:.1f} episodes/s, "
               f"{hours:.2f} h (+ validation and checkpoints)")
 
+    if not isinstance(algo.actor, DiffusionActor):
+        print(f"sampling: {cfg.algo} has no diffusion chain")
+        return
     res = sampling(algo.actor, sample_obs, reps, plain_envs=4 if args.quick else 8)
     print(f"sample 1 robot, 100 steps: {res['lat_fast_ms']:.2f} ms = {res['lat_plain_ms'] / res['lat_fast_ms']:.1f}x "
           f"faster than plain ({res['lat_plain_ms']:.2f} ms), {res['lat_torch_ms'] / res['lat_fast_ms']:.1f}x the "

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import (Batch, ObsSpec, ObsTensors, ReplayBuffer, learner_state, load_learner_state,
+from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer,
                                  polyak, regress_critics)
 from colson.algos.qsm import QSMConfig
 from colson.nets.critic import TwinCritic
@@ -60,11 +60,11 @@ class AWACConfig:
             raise ValueError(f"awac.weight_decay must be >= 0; got {self.weight_decay!r}")
 
 
-class AWAC:
+class AWAC(LearnerBase):
     """AWAC learner: Gaussian actor, twin critics and the step of Eqs. (1)-(7)."""
 
-    alpha = float("nan")
-    """QSM's alpha has no counterpart here (logged as NaN)."""
+    STATE = ("actor", "critic", "critic_targ", "actor_opt", "critic_opt")
+    """Modules and optimisers in the checkpoint (`LearnerBase.state_dict`)."""
 
     def __init__(self, cfg: QSMConfig, awac: AWACConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         self.cfg = cfg
@@ -83,20 +83,6 @@ class AWAC:
         self.num_updates = 0
 
     # ----------------------------------------------------------------------------------------------------------
-    @property
-    def eval_actor(self) -> GaussianActor:
-        return self.actor
-
-    @property
-    def replay_columns(self) -> dict[str, tuple[tuple[int, ...], str]]:
-        return {}
-
-    def replay_rows(self, action: np.ndarray) -> dict[str, np.ndarray]:
-        return {}
-
-    def set_progress(self, episodes: int) -> None:
-        """Nothing anneals in AWAC."""
-
     def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence | None = None,
             generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
             averaged: bool = False) -> np.ndarray:
@@ -167,13 +153,3 @@ class AWAC:
     def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
         """One critic regression step onto demonstration returns, as QSM's."""
         return regress_critics(self.critic, self.critic_targ, self.critic_opt, batch, returns)
-
-    # ----------------------------------------------------------------------------------------------------------
-    STATE = ("actor", "critic", "critic_targ", "actor_opt", "critic_opt")
-    """Modules and optimisers in the checkpoint."""
-
-    def state_dict(self) -> dict:
-        return learner_state(self, self.STATE)
-
-    def load_state_dict(self, state: dict) -> None:
-        load_learner_state(self, state, self.STATE)

@@ -273,21 +273,49 @@ def regress_critics(critic, critic_targ, optimiser, batch: Batch, returns: torch
     return float(loss.detach())
 
 
-def learner_state(learner, names: tuple[str, ...]) -> dict:
-    """A learner's checkpoint state: the state dicts of its modules and optimisers `names`, its torch
-    generator and update count (plain tensors and values; see colson.checkpoint)."""
-    return {**{n: getattr(learner, n).state_dict() for n in names}, "generator": learner.generator.get_state(),
-            "num_updates": int(learner.num_updates)}
+class LearnerBase:
+    """Plumbing shared by the learners of the training loop (`colson.training`); the math stays in each file.
 
+    Defaults: no extra replay columns, nothing annealed (alpha NaN in the logs), the online actor validated and
+    shipped, and a checkpoint state made of the modules and optimisers named in STATE plus the torch generator
+    and the update count.
+    """
 
-def load_learner_state(learner, state: dict, names: tuple[str, ...]) -> None:
-    """Inverse of `learner_state`. Optimisers keep the given moment tensors rather than copying them, so they
-    get copies: two learners loaded from one state never alias."""
-    for n in names:
-        obj = getattr(learner, n)
-        obj.load_state_dict(copy.deepcopy(state[n]) if isinstance(obj, torch.optim.Optimizer) else state[n])
-    learner.generator.set_state(state["generator"])
-    learner.num_updates = int(state["num_updates"])
+    STATE: tuple[str, ...] = ()
+    """Attribute names of the modules and optimisers saved in checkpoints."""
+    alpha = float("nan")
+    """QSM's alpha; learners without one log NaN."""
+
+    @property
+    def eval_actor(self):
+        """The weights to validate and ship."""
+        return self.actor
+
+    @property
+    def replay_columns(self) -> dict[str, tuple[tuple[int, ...], str]]:
+        """Extra replay columns (name -> (per-row shape, dtype)) beyond `transition_columns`' base ones."""
+        return {}
+
+    def replay_rows(self, action: np.ndarray) -> dict[str, np.ndarray]:
+        """Values of the extra columns for transitions stored with actions `action` (B, A)."""
+        return {}
+
+    def set_progress(self, episodes: int) -> None:
+        """Called with the number of finished training episodes before each round of updates."""
+
+    def state_dict(self) -> dict:
+        """Plain tensors and values (see colson.checkpoint)."""
+        return {**{n: getattr(self, n).state_dict() for n in self.STATE}, "generator": self.generator.get_state(),
+                "num_updates": int(self.num_updates)}
+
+    def load_state_dict(self, state: dict) -> None:
+        # Optimisers keep the given moment tensors rather than copying them: copies, so that two learners loaded
+        # from one state never alias.
+        for n in self.STATE:
+            obj = getattr(self, n)
+            obj.load_state_dict(copy.deepcopy(state[n]) if isinstance(obj, torch.optim.Optimizer) else state[n])
+        self.generator.set_state(state["generator"])
+        self.num_updates = int(state["num_updates"])
 
 
 @torch.no_grad()

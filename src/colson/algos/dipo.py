@@ -35,7 +35,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import (Batch, ObsSpec, ObsTensors, ReplayBuffer, learner_state, load_learner_state,
+from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer,
                                  make_batch, polyak, regress_critics)
 from colson.algos.qsm import QSMConfig
 from colson.nets.critic import TwinCritic
@@ -78,11 +78,11 @@ class DIPOConfig:
             raise ValueError(f"dipo.eval_noise_scale must be in [0, 1]; got {self.eval_noise_scale!r}")
 
 
-class DIPO:
+class DIPO(LearnerBase):
     """DIPO learner: networks, optimisers, the diffusion memory's layout and the step of Eqs. (1)-(6)."""
 
-    alpha = float("nan")
-    """QSM's alpha has no counterpart here (logged as NaN)."""
+    STATE = ("actor", "actor_targ", "critic", "critic_targ", "actor_opt", "critic_opt")
+    """Modules and optimisers in the checkpoint (`LearnerBase.state_dict`)."""
 
     def __init__(self, cfg: QSMConfig, dipo: DIPOConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         self.cfg = cfg
@@ -104,10 +104,6 @@ class DIPO:
 
     # ----------------------------------------------------------------------------------------------------------
     @property
-    def eval_actor(self) -> DiffusionActor:
-        return self.actor
-
-    @property
     def replay_columns(self) -> dict[str, tuple[tuple[int, ...], str]]:
         """Extra replay columns: the diffusion memory."""
         return {MEMORY: ((self.spec.action_dim,), "float32")}
@@ -115,9 +111,6 @@ class DIPO:
     def replay_rows(self, action: np.ndarray) -> dict[str, np.ndarray]:
         """Values of the extra columns for newly stored transitions: the memory starts at the action taken."""
         return {MEMORY: np.asarray(action, np.float32)}
-
-    def set_progress(self, episodes: int) -> None:
-        """Nothing anneals in DIPO."""
 
     def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence[GuidanceTerm] | None = None,
             generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
@@ -225,13 +218,3 @@ class DIPO:
     def _clip(self, module: torch.nn.Module) -> None:
         if self.dipo.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(module.parameters(), self.dipo.grad_clip)
-
-    # ----------------------------------------------------------------------------------------------------------
-    STATE = ("actor", "actor_targ", "critic", "critic_targ", "actor_opt", "critic_opt")
-    """Modules and optimisers in the checkpoint."""
-
-    def state_dict(self) -> dict:
-        return learner_state(self, self.STATE)
-
-    def load_state_dict(self, state: dict) -> None:
-        load_learner_state(self, state, self.STATE)

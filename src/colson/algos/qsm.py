@@ -43,7 +43,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import Batch, ObsSpec, ObsTensors, ReplayBuffer, polyak, regress_critics
+from colson.algos.common import Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer, polyak, regress_critics
 from colson.nets.critic import CriticConfig, TwinCritic
 from colson.nets.denoiser import DenoiserConfig, DiffusionActor
 from colson.nets.gnn import GNNConfig
@@ -117,7 +117,7 @@ class QSMConfig:
         return float(self.alpha_start + (self.alpha_end - self.alpha_start) * frac)
 
 
-class QSM:
+class QSM(LearnerBase):
     """QSM learner: networks, optimisers and the update of Eqs. (1)-(7)."""
 
     def __init__(self, cfg: QSMConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
@@ -235,15 +235,7 @@ class QSM:
         """Fit the score network to the warm critics (Eq. 6 at the starting alpha) on demonstration states."""
         return self.score_update(s, a)
 
-    # Loop interface (colson.training): the replay layout, the per-episode schedule, one training step.
-    @property
-    def replay_columns(self) -> dict[str, tuple[tuple[int, ...], str]]:
-        """No extra replay columns."""
-        return {}
-
-    def replay_rows(self, action: np.ndarray) -> dict[str, np.ndarray]:
-        return {}
-
+    # Loop interface (colson.training, see LearnerBase): the per-episode schedule and one training step.
     def set_progress(self, episodes: int) -> None:
         """Eq. (8) after `episodes` finished training episodes."""
         self.alpha = self.cfg.alpha_at(episodes)
