@@ -6,7 +6,7 @@
 #   bash scripts/corridor_width.sh [POLICY] [WIDTHS]
 set -euo pipefail
 policy=${1:-qsm-a}
-widths=${2:-"2.0 3.0 3.5 4.0 4.25 4.5 5.0"}
+widths=${2:-"2.0 3.0 3.5 3.75 4.0 4.25 4.5 5.0"}
 tmp=$(mktemp -d)
 for width in $widths; do
   for p in orca "$policy"; do

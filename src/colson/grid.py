@@ -29,12 +29,13 @@ Eval spec (only `methods` is required; lists may be given as a single value):
 ORCA and constant_velocity are deterministic: they get one cell whatever `seeds` holds, and no guidance
 variant (guidance steers diffusion policies only).
 
-Train spec: `mode: train`, `methods` are algorithms (qsm, qsm-a), with `seeds`, `config` (a TrainConfig YAML,
-default the shipped preset), `train_episodes` and `cpus_per_cell`. A cell trains into OUT_DIR/runs/ALGO-seedN/
-(resuming from its last checkpoint when one is there), writes its summary to OUT_DIR/train/<name>.json and
-copies its progress log to OUT_DIR/<name>.csv, which `colson report` draws as a training curve. An eval grid
-then points at the results as {method: QSM-A, policy: "OUT_DIR/runs/qsm-a-seed{seed}/best.safetensors"}. On a
-cluster OUT_DIR must be on a filesystem that every node shares.
+Train spec: `mode: train`, `methods` are algorithms (qsm, qsm-a, dipo, awac), with `seeds`, `config` (a
+TrainConfig YAML, default the shipped preset), `train_episodes` and `cpus_per_cell`. A cell trains into
+OUT_DIR/runs/ALGO-seedN/ (resuming from its last checkpoint when one is there), writes its summary to
+OUT_DIR/train/<name>.json and copies its progress log to OUT_DIR/<name>.csv, which `colson report` draws as a
+training curve. An eval grid then points at the results as {method: QSM-A, policy:
+"OUT_DIR/runs/qsm-a-seed{seed}/best.safetensors"}. On a cluster OUT_DIR must be on a filesystem that every node
+shares.
 """
 
 from __future__ import annotations
