@@ -109,9 +109,13 @@ class DiffusionPolicy(_OneObservation):
         actor, cfg = _load_actor(path)
         if not isinstance(actor, DiffusionActor):
             raise ckpt.CheckpointError(f"{path} holds a Gaussian policy ({cfg.algo}); load it with load_policy")
+        return cls._from_parts(actor, cfg, seed, name or path.stem)
+
+    @classmethod
+    def _from_parts(cls, actor: DiffusionActor, cfg: TrainConfig, seed: int, name: str) -> "DiffusionPolicy":
         # Each learner is evaluated as it validates: DIPO with the posterior-mean chain, QSM with DDPM noise.
         noise_scale = cfg.dipo.eval_noise_scale if cfg.algo == "dipo" else 1.0
-        return cls(actor, cfg, seed=seed, name=name or path.stem, noise_scale=noise_scale)
+        return cls(actor, cfg, seed=seed, name=name, noise_scale=noise_scale)
 
     def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
             deterministic: bool = True, noise: torch.Tensor | None = None) -> np.ndarray:
@@ -172,7 +176,7 @@ def policy_from_checkpoint(path: str | Path, seed: int = 0, name: str | None = N
     actor, cfg = _load_actor(path)
     if isinstance(actor, GaussianActor):
         return GaussianPolicy(actor, cfg, name=name or path.stem)
-    return DiffusionPolicy.from_checkpoint(path, seed=seed, name=name)
+    return DiffusionPolicy._from_parts(actor, cfg, seed, name or path.stem)
 
 
 def available_policies() -> list[str]:
@@ -193,7 +197,7 @@ def load_policy(name_or_path: str | Path, seed: int = 0) -> DiffusionPolicy | Ga
             have = ", ".join(available_policies()) or "none yet"
             raise FileNotFoundError(f"shipped policy {key!r} is not installed ({path} missing); available: {have}. "
                                     f"Train one with `colson train {key}` and pass its best.safetensors path.")
-        return DiffusionPolicy.from_checkpoint(path, seed=seed, name=key)
+        return policy_from_checkpoint(path, seed=seed, name=key)
     path = Path(key)
     if path.suffix != ".safetensors" or not path.is_file():
         have = ", ".join(available_policies()) or "none installed yet"

@@ -6,9 +6,8 @@
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
 
 The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline, `colson.algos.dipo.DIPO`,
-`colson.algos.awac.AWAC`) supplies the
-loop interface: act, train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start
-steps and its state dict.
+`colson.algos.awac.AWAC`) supplies the loop interface (`colson.algos.common.LearnerBase`): act,
+train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its state.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
 success and collision, timeouts bootstrap.
@@ -177,7 +176,7 @@ def validate(algo: Learner, cfg: TrainConfig) -> dict[str, float]:
 
 
 def save_policy(path: Path, algo: Learner, cfg: TrainConfig, extra: dict) -> Path:
-    """Actor-only checkpoint loadable by colson.policy.DiffusionPolicy."""
+    """Actor-only checkpoint loadable by colson.policy.load_policy."""
     return ckpt.save(path, {"actor": algo.eval_actor.state_dict()},
                      {"kind": "policy", "config": to_dict(cfg), **extra})
 
@@ -288,8 +287,8 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
 
 def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
     """Regress the critics onto the pre-filled demonstrations' discounted returns, then as many actor steps
-    (QSM: the score network fitted to the warm critics, Eq. 6 at the starting alpha; DIPO: behaviour cloning of
-    the demonstrations), so that the first online episodes already follow them. No-op with 0 updates.
+    (QSM: the score network fitted to the warm critics, Eq. 6 at the starting alpha; DIPO and AWAC: behaviour
+    cloning of the demonstrations), so that the first online episodes already follow them. No-op with 0 updates.
     """
     if cfg.critic_warm_start_updates <= 0:
         return
