@@ -70,3 +70,20 @@ def test_steps_on_a_fixed_replay_stay_finite_and_lower_the_critic_loss(name):
     assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:5])
     actions = learner.act(_obs(16))
     assert actions.shape == (16, 2) and np.abs(actions).max() <= 1.0
+
+
+def test_replay_put_overwrites_only_the_given_rows_of_one_column_and_checks_its_arguments():
+    learner = LEARNERS["dipo"](TINY, 0)
+    replay = replay_for(learner, n=16)
+    before = {k: v[:16].copy() for k, v in replay.data.items()}
+    replay.put("memory_action", np.array([2, 5]), np.full((2, 2), 0.5))
+    np.testing.assert_array_equal(replay.data["memory_action"][[2, 5]], np.full((2, 2), 0.5, np.float32))
+    keep = np.setdiff1d(np.arange(16), [2, 5])
+    np.testing.assert_array_equal(replay.data["memory_action"][keep], before["memory_action"][keep])
+    for k in before:
+        if k != "memory_action":
+            np.testing.assert_array_equal(replay.data[k][:16], before[k], err_msg=k)
+    with pytest.raises(KeyError, match="no replay column 'improved'"):
+        replay.put("improved", np.array([0]), np.zeros((1, 2)))
+    with pytest.raises(IndexError, match=r"0\.\.15"):
+        replay.put("memory_action", np.array([16]), np.zeros((1, 2)))

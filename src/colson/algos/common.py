@@ -213,6 +213,15 @@ class ReplayBuffer:
     def get(self, idx: np.ndarray) -> dict[str, np.ndarray]:
         return {k: v[idx] for k, v in self.data.items()}
 
+    def put(self, column: str, idx: np.ndarray, values) -> None:
+        """Overwrite rows `idx` of one column (DIPO's improved actions); rows must already be filled."""
+        if column not in self.data:
+            raise KeyError(f"no replay column {column!r}; columns: {', '.join(self.columns)}")
+        idx = np.asarray(idx)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.size):
+            raise IndexError(f"replay rows must be in 0..{self.size - 1}")
+        self.data[column][idx] = np.asarray(values, dtype=self.data[column].dtype)
+
     def sample(self, batch_size: int, rng: np.random.Generator, device: str | torch.device = "cpu") -> Batch:
         """Uniform minibatch (with replacement) as a `Batch` of tensors."""
         return make_batch(self.get(self.sample_indices(batch_size, rng)), device)

@@ -150,7 +150,7 @@ class DIPO(LearnerBase):
         idx = replay.sample_indices(cfg.batch_size, rng)
         mem = make_batch(replay.get(idx))
         improved, q_gain = self.improve_actions(mem.obs, mem.extra[MEMORY])
-        replay.data[MEMORY][idx] = improved.numpy()
+        replay.put(MEMORY, idx, improved.numpy())
 
         # Eq. (5).
         metrics = self.bc_update(mem.obs, improved)
