@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 from click.testing import CliRunner
 
@@ -89,3 +90,12 @@ def test_results_carry_the_training_seed_of_the_policy(tmp_path):
         assert res.exit_code == 0, res.output
         seeds.append(json.loads(out.read_text())["config"]["seed"])
     assert seeds == [load_policy("qsm").config.seed, 7]
+
+
+def test_train_names_the_algorithms_and_refuses_a_config_of_another(tmp_path):
+    r = CliRunner().invoke(main, ["train", "--algo", "sac", "--out", str(tmp_path / "run")])
+    assert r.exit_code != 0 and all(a in r.output for a in ("qsm-a", "dipo", "awac"))
+    config = str(Path(__file__).resolve().parents[1] / "configs" / "qsm-a-cpu.yaml")
+    r = CliRunner().invoke(main, ["train", "--algo", "awac", "--config", config, "--out", str(tmp_path / "run")])
+    assert r.exit_code != 0 and "is for algo 'qsm-a', not 'awac'" in r.output
+    assert not (tmp_path / "run").exists()
