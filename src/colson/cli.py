@@ -61,9 +61,9 @@ def main():
 @click.option("--render", "render_path", type=click.Path(dir_okay=False), default=None,
               help="Draw the first episode's trajectories to this PNG/SVG.")
 @click.option("--progress/--no-progress", default=True)
-def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, episodes, first_case, split,
-             guidance, workers, batch_size, torch_threads, seed, method, train_seed, json_path, csv_path, render_path,
-             progress):
+def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, episodes, first_case,
+             split, guidance, workers, batch_size, torch_threads, seed, method, train_seed, json_path, csv_path,
+             render_path, progress):
     """Evaluate a robot policy and print every metric."""
     from colson import api
 
@@ -133,8 +133,8 @@ def report_cmd(results_dir, out):
 @click.option("--compare/--no-compare", default=False, help="Guided and unguided side by side.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="PNG/SVG picture, or GIF/MP4 animation.")
-def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, case, guidance, compare, seed,
-               out):
+def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, case, guidance, compare,
+               seed, out):
     """Draw an episode's trajectories, or animate it (by the --out suffix)."""
     from colson import api
 
@@ -159,7 +159,7 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
               help="Continue the run in this folder from its last checkpoint.")
 @click.option("--progress/--no-progress", default=True)
 def train_cmd(algo, config_path, seed, episodes, out, resume_dir, progress):
-    """Train a diffusion policy: Q-score matching (qsm), annealed QSM (qsm-a) or the DIPO baseline (dipo)."""
+    """Train a policy: Q-score matching (qsm), annealed QSM (qsm-a), or the baselines DIPO (dipo) and AWAC (awac)."""
     from colson import api
 
     try:

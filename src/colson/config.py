@@ -23,7 +23,6 @@ from colson.algos.qsm import QSMConfig
 from colson.sim.state import SPLIT_SIZE, SimParams
 
 
-
 class ConfigError(ValueError):
     """A config file or mapping that does not fit its dataclass."""
 
@@ -196,7 +195,7 @@ class TrainConfig:
     sim: SimParams = field(default_factory=SimParams)
     """Training episode distribution (paper: visible circle crossing, 5 ORCA pedestrians)."""
     qsm: QSMConfig = field(default_factory=QSMConfig)
-    """Network shapes, optimisers, batch size, discount and QSM's alpha: shared by every diffusion learner."""
+    """Network shapes, learning rates, batch size, discount and QSM's alpha; the baselines share all but alpha."""
     dipo: DIPOConfig = field(default_factory=DIPOConfig)
     """DIPO's own fields (used only with algo dipo)."""
     awac: AWACConfig = field(default_factory=AWACConfig)

@@ -30,8 +30,28 @@ PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 SHIPPED = {"qsm-a": "qsm-a.safetensors", "qsm": "qsm.safetensors"}
 
 
-class _OneObservation:
-    """`act_one` over a batched `act(obs)`."""
+class _TrainedPolicy:
+    """What every trained policy shares: its actor and training config, thread pinning, and `act_one` over a
+    batched `act(obs)`.
+
+    num_threads: torch intra-op threads re-applied before each `act` (None leaves them alone). The default 1
+    matters on small machines: numba's parallel simulator kernels reset the shared OpenMP count to the core
+    count, and two threads made one-robot sampling about 25x slower on the 2-core machine.
+    """
+
+    def __init__(self, actor: torch.nn.Module, config: TrainConfig, name: str, num_threads: int | None = 1):
+        self.actor = actor.eval().requires_grad_(False)
+        self.config = config
+        self.name = name
+        self.v_pref = float(config.sim.robot_v_pref)
+        self.dt = float(config.sim.dt)
+        self.num_threads = num_threads
+
+    def _inputs(self, obs: Observation):
+        """Network inputs of `obs`, with torch's thread count pinned first."""
+        if self.num_threads is not None and torch.get_num_threads() != self.num_threads:
+            torch.set_num_threads(self.num_threads)
+        return obs_to_tensors(obs)
 
     def act_one(self, robot_state, human_states) -> tuple[float, float]:
         """One action outside the simulator, from world-frame quantities.
@@ -72,7 +92,7 @@ def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig
     return actor, cfg
 
 
-class DiffusionPolicy(_OneObservation):
+class DiffusionPolicy(_TrainedPolicy):
     """A trained actor with its own sampling generator.
 
     Args:
@@ -81,21 +101,14 @@ class DiffusionPolicy(_OneObservation):
         seed: seeds the chain's noise; the same seed and observations give the same actions.
         name: label for reports.
         noise_scale: scale of the chain's per-step noise (1 = the trained DDPM sampler).
-        num_threads: torch intra-op threads re-applied before each `act` (None leaves them alone). The default 1
-            matters on small machines: numba's parallel simulator kernels reset the shared OpenMP count to the
-            core count, and two threads made one-robot sampling about 25x slower on the 2-core machine.
+        num_threads: see `_TrainedPolicy`.
     """
 
     def __init__(self, actor: DiffusionActor, config: TrainConfig, seed: int = 0, name: str = "diffusion",
                  noise_scale: float = 1.0, num_threads: int | None = 1):
-        self.actor = actor.eval().requires_grad_(False)
-        self.config = config
-        self.name = name
+        super().__init__(actor, config, name, num_threads)
         self.noise_scale = float(noise_scale)
-        self.v_pref = float(config.sim.robot_v_pref)
-        self.dt = float(config.sim.dt)
         self.exploration_std = float(config.qsm.exploration_std)
-        self.num_threads = num_threads
         self.generator = torch.Generator()
         self.reseed(seed)
 
@@ -131,9 +144,7 @@ class DiffusionPolicy(_OneObservation):
         Returns:
             (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref.
         """
-        if self.num_threads is not None and torch.get_num_threads() != self.num_threads:
-            torch.set_num_threads(self.num_threads)
-        t = obs_to_tensors(obs)
+        t = self._inputs(obs)
         # Guided sampling differentiates through the chain, which inference tensors cannot do.
         with torch.no_grad() if guidance else torch.inference_mode():
             a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise,
@@ -143,16 +154,11 @@ class DiffusionPolicy(_OneObservation):
         return action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref)
 
 
-class GaussianPolicy(_OneObservation):
+class GaussianPolicy(_TrainedPolicy):
     """A trained Gaussian actor (AWAC): acts with its tanh mean, deterministically; no guidance."""
 
     def __init__(self, actor: GaussianActor, config: TrainConfig, name: str = "gaussian", num_threads: int | None = 1):
-        self.actor = actor.eval().requires_grad_(False)
-        self.config = config
-        self.name = name
-        self.v_pref = float(config.sim.robot_v_pref)
-        self.dt = float(config.sim.dt)
-        self.num_threads = num_threads
+        super().__init__(actor, config, name, num_threads)
 
     def reseed(self, seed: int) -> None:
         """Nothing is drawn at evaluation."""
@@ -162,9 +168,7 @@ class GaussianPolicy(_OneObservation):
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only; {self.name} is a Gaussian policy "
                              f"({self.config.algo})")
-        if self.num_threads is not None and torch.get_num_threads() != self.num_threads:
-            torch.set_num_threads(self.num_threads)
-        t = obs_to_tensors(obs)
+        t = self._inputs(obs)
         with torch.inference_mode():
             a = self.actor.mean(t.robot, t.humans, t.mask)
         return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)

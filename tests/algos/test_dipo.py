@@ -16,10 +16,6 @@ def _learner(seed=0, **dipo):
     return DIPO(TINY, DIPOConfig(**dipo), ObsSpec(), seed=seed)
 
 
-def _replay(algo, n=64, seed=0):
-    return replay_for(algo, n, seed)
-
-
 def test_action_gradient_climbs_a_known_q_in_clipped_steps_and_stays_in_the_box():
     a_star = torch.tensor([2.0, -0.3])  # outside the box in x: the improved actions must stop at x = 1
     algo = _learner(action_gradient_steps=200)
@@ -41,7 +37,7 @@ def test_action_gradient_climbs_a_known_q_in_clipped_steps_and_stays_in_the_box(
 
 def test_train_step_writes_improved_actions_back_to_the_sampled_memory_rows_only():
     algo = _learner()
-    replay = _replay(algo)
+    replay = replay_for(algo)
     before = {k: v[: len(replay)].copy() for k, v in replay.data.items()}
     rng = np.random.default_rng(3)
     probe = np.random.default_rng(3)

@@ -67,20 +67,13 @@ class AWAC(LearnerBase):
     """Modules and optimisers in the checkpoint (`LearnerBase.state_dict`)."""
 
     def __init__(self, cfg: QSMConfig, awac: AWACConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
-        self.cfg = cfg
+        dims = self._setup(cfg, obs_spec, seed, device)
         self.awac = awac
-        self.spec = obs_spec
-        self.device = torch.device(device)
-        torch.manual_seed(seed)  # network initialisation
-        dims = (obs_spec.robot_dim, obs_spec.human_dim, obs_spec.action_dim)
         self.actor = GaussianActor(awac.actor, cfg.gnn, *dims).to(self.device)
         self.critic = TwinCritic(cfg.critic, cfg.gnn, *dims).to(self.device)
         self.critic_targ = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.AdamW(self.actor.parameters(), lr=awac.actor_lr, weight_decay=awac.weight_decay)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
-        self.discount = cfg.gamma ** (obs_spec.dt * obs_spec.v_pref)
-        self.generator = torch.Generator().manual_seed(seed + 1)
-        self.num_updates = 0
 
     # ----------------------------------------------------------------------------------------------------------
     def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence | None = None,

@@ -6,7 +6,6 @@ Plain functions and one buffer class; every algorithm writes its own update.
 from __future__ import annotations
 
 import copy
-
 from dataclasses import dataclass
 
 import numpy as np
@@ -294,6 +293,18 @@ class LearnerBase:
     """Attribute names of the modules and optimisers saved in checkpoints."""
     alpha = float("nan")
     """QSM's alpha; learners without one log NaN."""
+
+    def _setup(self, cfg, obs_spec: "ObsSpec", seed: int, device: str) -> tuple[int, int, int]:
+        """Config, spec, device, discount, sampling generator and update count; seeds torch's global RNG for the
+        networks the learner builds next. Returns the (robot, human, action) feature sizes."""
+        self.cfg = cfg
+        self.spec = obs_spec
+        self.device = torch.device(device)
+        self.discount = cfg.gamma ** (obs_spec.dt * obs_spec.v_pref)
+        self.generator = torch.Generator().manual_seed(seed + 1)
+        self.num_updates = 0
+        torch.manual_seed(seed)  # network initialisation
+        return obs_spec.robot_dim, obs_spec.human_dim, obs_spec.action_dim
 
     @property
     def eval_actor(self):

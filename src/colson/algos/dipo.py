@@ -85,12 +85,8 @@ class DIPO(LearnerBase):
     """Modules and optimisers in the checkpoint (`LearnerBase.state_dict`)."""
 
     def __init__(self, cfg: QSMConfig, dipo: DIPOConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
-        self.cfg = cfg
+        dims = self._setup(cfg, obs_spec, seed, device)
         self.dipo = dipo
-        self.spec = obs_spec
-        self.device = torch.device(device)
-        torch.manual_seed(seed)  # network initialisation
-        dims = (obs_spec.robot_dim, obs_spec.human_dim, obs_spec.action_dim)
         self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)
         self.actor_targ = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic = TwinCritic(cfg.critic, cfg.gnn, *dims).to(self.device)
@@ -98,9 +94,6 @@ class DIPO(LearnerBase):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, eps=1e-5, foreach=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, eps=1e-5, foreach=True)
         self.target_schedule = self.actor.schedule.respace(cfg.target_sampling_steps)
-        self.discount = cfg.gamma ** (obs_spec.dt * obs_spec.v_pref)
-        self.generator = torch.Generator().manual_seed(seed + 1)
-        self.num_updates = 0
 
     # ----------------------------------------------------------------------------------------------------------
     @property

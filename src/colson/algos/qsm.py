@@ -120,12 +120,11 @@ class QSMConfig:
 class QSM(LearnerBase):
     """QSM learner: networks, optimisers and the update of Eqs. (1)-(7)."""
 
+    STATE = ("actor", "critic", "critic_targ", "actor_opt", "critic_opt")
+    """Modules and optimisers in the checkpoint, beside alpha and the optional averaged actor."""
+
     def __init__(self, cfg: QSMConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
-        self.cfg = cfg
-        self.spec = obs_spec
-        self.device = torch.device(device)
-        torch.manual_seed(seed)  # network initialisation
-        dims = (obs_spec.robot_dim, obs_spec.human_dim, obs_spec.action_dim)
+        dims = self._setup(cfg, obs_spec, seed, device)
         self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)
         self.critic = TwinCritic(cfg.critic, cfg.gnn, *dims).to(self.device)
         self.critic_targ = copy.deepcopy(self.critic).requires_grad_(False)
@@ -133,10 +132,7 @@ class QSM(LearnerBase):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, foreach=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
         self.target_schedule = self.actor.schedule.respace(cfg.target_sampling_steps)
-        self.discount = cfg.gamma ** (obs_spec.dt * obs_spec.v_pref)
-        self.generator = torch.Generator().manual_seed(seed + 1)
         self.alpha = cfg.alpha_at(0)
-        self.num_updates = 0
 
     # ----------------------------------------------------------------------------------------------------------
     @property
@@ -246,28 +242,12 @@ class QSM(LearnerBase):
 
     # ----------------------------------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        """Nested dict of tensors and plain values (no pickled objects); see colson.checkpoint."""
-        return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_targ": self.critic_targ.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "generator": self.generator.get_state(),
-            "alpha": float(self.alpha),
-            "num_updates": int(self.num_updates),
-            **({"actor_avg": self.actor_avg.state_dict()} if self.actor_avg is not None else {}),
-        }
+        """`LearnerBase.state_dict` plus alpha and, if kept, the averaged actor."""
+        return {**super().state_dict(), "alpha": float(self.alpha),
+                **({"actor_avg": self.actor_avg.state_dict()} if self.actor_avg is not None else {})}
 
     def load_state_dict(self, state: dict) -> None:
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
-        self.critic_targ.load_state_dict(state["critic_targ"])
-        # Optimisers keep the given moment tensors rather than copying them; copy so two learners never alias.
-        self.actor_opt.load_state_dict(copy.deepcopy(state["actor_opt"]))
-        self.critic_opt.load_state_dict(copy.deepcopy(state["critic_opt"]))
-        self.generator.set_state(state["generator"])
+        super().load_state_dict(state)
         self.alpha = float(state["alpha"])
-        self.num_updates = int(state["num_updates"])
         if self.actor_avg is not None:
             self.actor_avg.load_state_dict(state["actor_avg"])

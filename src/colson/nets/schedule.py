@@ -95,8 +95,7 @@ class Schedule:
         f32 = lambda v: v.to(torch.float32)  # noqa: E731
         return cls(timesteps=timesteps.to(torch.int64), betas=f32(betas), alphas_bar=f32(abar),
                    alphas_bar_prev=f32(abar_prev), sigmas=f32(sigmas), guidance_sigmas=f32(guidance_sigmas),
-                   coef_x0=f32(coef_x0),
-                   coef_xk=f32(coef_xk), fast_x=f32(fast_x), fast_eps=f32(fast_eps))
+                   coef_x0=f32(coef_x0), coef_xk=f32(coef_xk), fast_x=f32(fast_x), fast_eps=f32(fast_eps))
 
     @classmethod
     def vp(cls, num_steps: int, beta_min: float = 0.1, beta_max: float = 10.0) -> "Schedule":
