@@ -155,17 +155,26 @@ def test_env_snapshots_from_before_per_pedestrian_speeds_restore_at_v_pref():
     assert np.all(fresh.state.human_speed == TINY.sim.human_v_pref)
 
 
-@pytest.mark.parametrize("algo", ["dipo", "awac"])
+@pytest.mark.parametrize("algo", ["dipo", "awac", "bc"])
 def test_baselines_train_in_the_same_loop_resume_exactly_and_ship_their_policy(tmp_path, algo):
-    cfg = dataclasses.replace(TINY, algo=algo, checkpoint_every_episodes=10, critic_warm_start_updates=4,
-                              awac=dataclasses.replace(TINY.awac, actor=GaussianConfig(hidden=(32, 32))))
+    small = GaussianConfig(hidden=(32, 32))
+    cfg = dataclasses.replace(TINY, algo=algo, checkpoint_every_episodes=10,
+                              critic_warm_start_updates=0 if algo == "bc" else 4,
+                              awac=dataclasses.replace(TINY.awac, actor=small),
+                              bc=dataclasses.replace(TINY.bc, actor=small))
     training.train(dataclasses.replace(cfg, num_episodes=20), tmp_path / "short", progress=False)
     best = training.train(training.load_run_config(tmp_path / "short"), tmp_path / "short", resume=True,
                           progress=False, extend_to=cfg.num_episodes)
     training.train(cfg, tmp_path / "long", progress=False)
     _assert_same_final_state(tmp_path / "long", tmp_path / "short")
     rows = _rows(tmp_path / "long" / "progress.csv")
-    assert all(r["alpha"] == "nan" for r in rows) and all(np.isfinite(float(r["critic_loss"])) for r in rows)
+    assert all(r["alpha"] == "nan" for r in rows) and all(np.isfinite(float(r["score_loss"])) for r in rows)
+    if algo == "bc":  # no critic; the replay holds the pre-fill's episodes only, none of the 40 it played
+        assert all(r["critic_loss"] == "nan" for r in rows)
+        episodes = np.unique(np.load(tmp_path / "long" / "last.replay.npz")["col.episode_id"])
+        assert len(episodes) <= cfg.prefill_episodes + cfg.num_envs
+    else:
+        assert all(np.isfinite(float(r["critic_loss"])) for r in rows)
     policy = load_policy(best)
     assert policy.config.algo == algo and len(policy.act_one((0, -4, 0, 0, 0, 4, 1.57), [[0.0, 0.0, 0.0, 0.0]])) == 2
     if algo == "dipo":

@@ -159,7 +159,8 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
               help="Continue the run in this folder from its last checkpoint.")
 @click.option("--progress/--no-progress", default=True)
 def train_cmd(algo, config_path, seed, episodes, out, resume_dir, progress):
-    """Train a policy: Q-score matching (qsm), annealed QSM (qsm-a), or the baselines DIPO (dipo) and AWAC (awac)."""
+    """Train a policy: Q-score matching (qsm), annealed QSM (qsm-a), or a baseline: DIPO (dipo), AWAC (awac),
+    BC (bc)."""
     from colson import api
 
     try:

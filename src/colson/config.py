@@ -18,6 +18,7 @@ import yaml
 
 from colson.algos import ALGOS
 from colson.algos.awac import AWACConfig
+from colson.algos.bc import BCConfig
 from colson.algos.dipo import DIPOConfig
 from colson.algos.qsm import QSMConfig
 from colson.sim.state import SPLIT_SIZE, SimParams
@@ -189,7 +190,7 @@ class TrainConfig:
 
     algo: str = "qsm-a"
     """qsm (fixed alpha) or qsm-a (alpha annealed linearly; for these two a label, the alpha fields decide), or
-    the baselines dipo and awac."""
+    the baselines dipo, awac and bc."""
     seed: int = 0
     """Seeds networks, sampling, minibatches and the training case range."""
     sim: SimParams = field(default_factory=SimParams)
@@ -200,6 +201,8 @@ class TrainConfig:
     """DIPO's own fields (used only with algo dipo)."""
     awac: AWACConfig = field(default_factory=AWACConfig)
     """AWAC's own fields and Gaussian policy (used only with algo awac)."""
+    bc: BCConfig = field(default_factory=BCConfig)
+    """BC's own fields and Gaussian policy (used only with algo bc)."""
     num_episodes: int = 100_000
     """Online training episodes (paper: 100,000), counted after the pre-fill."""
     prefill_episodes: int = 2000
@@ -238,6 +241,9 @@ class TrainConfig:
         upe = self.updates_per_episode
         if isinstance(upe, bool) or not isinstance(upe, (int, float)) or not math.isfinite(upe) or upe < 0:
             raise ValueError(f"updates_per_episode must be a finite number >= 0; got {upe!r}")
+        if self.algo == "bc" and self.critic_warm_start_updates:
+            raise ValueError(f"critic_warm_start_updates must be 0 for algo bc (BC has no critic); "
+                             f"got {self.critic_warm_start_updates}")
         if self.val_episodes > SPLIT_SIZE["val"]:
             raise ValueError(f"val_episodes must be <= {SPLIT_SIZE['val']} (the val split's size); "
                              f"got {self.val_episodes}")
@@ -254,13 +260,25 @@ critic target's bootstrap action only (acting, validation and evaluation keep T 
 batched chain while collecting. Numbers in benchmarks/train_throughput.py."""
 
 
+BC_LOOP = {
+    "num_episodes": 5000,
+    "updates_per_episode": 6.0,
+    "val_every_episodes": 500,
+}
+"""BC learns from the pre-fill only, so its online episodes only pace its updates and validations: 30,000
+minibatches of 128 are about 50 passes over the 2000 demonstration episodes (CrowdNav's imitation learning runs
+50 epochs)."""
+
+
 def preset(algo: str) -> TrainConfig:
-    """The shipped configuration of `algo` (qsm or qsm-a); configs/<algo>.yaml is its dump."""
+    """The shipped configuration of `algo`; configs/<algo>.yaml is its dump."""
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
     cfg = replace(TrainConfig(algo=algo), **CPU_BUDGET)
     if algo == "qsm":  # fixed alpha = 400
         cfg = replace(cfg, **{"qsm.alpha_start": cfg.qsm.alpha_end})
+    if algo == "bc":
+        cfg = replace(cfg, **BC_LOOP)
     return cfg
 
 

@@ -3,7 +3,7 @@
 `load_policy("qsm-a")` / `load_policy("qsm")` load the shipped policies from `src/colson/pretrained/`;
 any other argument is a path to a `.safetensors` checkpoint (an actor file such as a run's best.safetensors, or
 a full training checkpoint such as last.safetensors). The checkpoint's training config decides the class:
-`DiffusionPolicy` (qsm, qsm-a, dipo) or `GaussianPolicy` (awac).
+`DiffusionPolicy` (qsm, qsm-a, dipo) or `GaussianPolicy` (awac, bc).
 
 Guidance terms are (cost_fn, weight) pairs; cost_fn(x0_hat, k) gets x0_hat (B, 2) in action units, so the
 velocity it stands for is `policy.v_pref * x0_hat` (m/s), and returns a (B,) cost that the sampler lowers.
@@ -85,7 +85,8 @@ def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig
     if actor_state is None:
         raise ckpt.CheckpointError(f"{path} holds no actor weights")
     if cfg.algo in GAUSSIAN_ALGOS:
-        actor = GaussianActor(cfg.awac.actor, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
+        actor_cfg = cfg.bc.actor if cfg.algo == "bc" else cfg.awac.actor
+        actor = GaussianActor(actor_cfg, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
     else:
         actor = DiffusionActor(cfg.qsm.denoiser, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
     ckpt.load_module(actor, actor_state, "actor", path)
@@ -155,7 +156,7 @@ class DiffusionPolicy(_TrainedPolicy):
 
 
 class GaussianPolicy(_TrainedPolicy):
-    """A trained Gaussian actor (AWAC): acts with its tanh mean, deterministically; no guidance."""
+    """A trained Gaussian actor (AWAC, BC): acts with its tanh mean, deterministically; no guidance."""
 
     def __init__(self, actor: GaussianActor, config: TrainConfig, name: str = "gaussian", num_threads: int | None = 1):
         super().__init__(actor, config, name, num_threads)

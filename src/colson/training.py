@@ -6,8 +6,10 @@
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
 
 The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline, `colson.algos.dipo.DIPO`,
-`colson.algos.awac.AWAC`) supplies the loop interface (`colson.algos.common.LearnerBase`): act,
-train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its state.
+`colson.algos.awac.AWAC`, `colson.algos.bc.BC`) supplies the loop interface (`colson.algos.common.LearnerBase`):
+act, train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its
+state. An OFFLINE learner (BC) plays the online episodes without storing them: it learns from the pre-fill only,
+and its episodes are its learning curve.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
 success and collision, timeouts bootstrap.
@@ -42,6 +44,7 @@ from colson import checkpoint as ckpt
 from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, make_batch, obs_to_tensors, pad_humans,
                                  returns_to_go, transition_columns, velocity_to_action)
 from colson.algos.awac import AWAC
+from colson.algos.bc import BC
 from colson.algos.dipo import DIPO
 from colson.algos.qsm import QSM
 from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
@@ -49,7 +52,7 @@ from colson.io import atomic_write_text, folder_lock
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
 
-Learner = QSM | DIPO | AWAC
+Learner = QSM | DIPO | AWAC | BC
 
 CSV_FIELDS = ("episodes", "env_steps", "updates", "wall_s", "episodes_per_s", "alpha", "success_rate",
               "collision_rate", "timeout_rate", "episode_steps", "critic_loss", "score_loss", "q1", "target_q",
@@ -245,7 +248,9 @@ class _Signals:
 
 
 def make_learner(cfg: TrainConfig, spec: ObsSpec) -> Learner:
-    """The learner of `cfg.algo` (QSM for qsm and qsm-a, DIPO, AWAC), freshly initialised from `cfg.seed`."""
+    """The learner of `cfg.algo` (QSM for qsm and qsm-a, DIPO, AWAC, BC), freshly initialised from `cfg.seed`."""
+    if cfg.algo == "bc":
+        return BC(cfg.qsm, cfg.bc, spec, seed=cfg.seed)
     if cfg.algo == "dipo":
         return DIPO(cfg.qsm, cfg.dipo, spec, seed=cfg.seed)
     if cfg.algo == "awac":
@@ -304,7 +309,7 @@ def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rn
 
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
           extend_to: int | None = None) -> Path:
-    """Train the learner of cfg.algo (QSM, QSM-A, DIPO, AWAC) and keep the best actor by val success.
+    """Train the learner of cfg.algo (QSM, QSM-A, DIPO, AWAC, BC) and keep the best actor by val success.
 
     Args:
         cfg: the run's configuration (written to out_dir/config.yaml; on resume it must equal that file).
@@ -353,7 +358,7 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
 
     if resume:
         state, meta, replay_arrays = ckpt.load(last_path, with_replay=True)
-        for name in ("actor", "critic", "critic_targ"):
+        for name in ("actor", "critic", "critic_targ")[:1 if algo.OFFLINE else 3]:
             ckpt.check_shapes(getattr(algo, name), state["algo"][name], name, last_path)
         algo.load_state_dict(state["algo"])
         replay.load_state_arrays(replay_arrays)
@@ -393,8 +398,9 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
                 action = algo.act(obs_to_tensors(obs), deterministic=False)
                 obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
                 pin_torch_threads(cfg.torch_threads)
-                _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"],
-                       algo.replay_rows(action))
+                if not algo.OFFLINE:
+                    _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids,
+                           info["episode_steps"], algo.replay_rows(action))
                 loop.env_steps += cfg.num_envs
                 ended = term | trunc
                 k = int(ended.sum())

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from colson.algos.awac import AWAC, AWACConfig
+from colson.algos.bc import BC, BCConfig
 from colson.algos.common import ObsSpec, ReplayBuffer, transition_columns
 from colson.algos.dipo import DIPO, DIPOConfig
 from colson.algos.qsm import QSM
@@ -19,7 +20,9 @@ LEARNERS = {
     "qsm": lambda cfg, seed: QSM(cfg, ObsSpec(), seed=seed),
     "dipo": lambda cfg, seed: DIPO(cfg, DIPOConfig(action_gradient_steps=3), ObsSpec(), seed=seed),
     "awac": lambda cfg, seed: AWAC(cfg, AWACConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
+    "bc": lambda cfg, seed: BC(cfg, BCConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
 }
+WITH_CRITIC = [name for name in LEARNERS if name != "bc"]
 
 
 def replay_for(learner, n=64, seed=0) -> ReplayBuffer:
@@ -60,7 +63,7 @@ def test_state_round_trip_gives_identical_actions_and_steps(name):
     assert a.train_step(replay_a, np.random.default_rng(5)) == b.train_step(replay_b, np.random.default_rng(5))
 
 
-@pytest.mark.parametrize("name", LEARNERS)
+@pytest.mark.parametrize("name", WITH_CRITIC)
 def test_steps_on_a_fixed_replay_stay_finite_and_lower_the_critic_loss(name):
     learner = LEARNERS[name](replace(TINY, critic_lr=3e-3), 0)
     replay, rng = replay_for(learner, n=32), np.random.default_rng(0)

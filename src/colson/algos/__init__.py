@@ -1,7 +1,7 @@
 """Learners: QSM / QSM-A (the COLSON method) and the baselines that share its loop."""
 
-ALGOS = ("qsm", "qsm-a", "dipo", "awac")
+ALGOS = ("qsm", "qsm-a", "dipo", "awac", "bc")
 """Names accepted by `colson train --algo` and TrainConfig.algo."""
 
-GAUSSIAN_ALGOS = ("awac",)
+GAUSSIAN_ALGOS = ("awac", "bc")
 """Learners whose policy is a Gaussian (`colson.nets.gaussian`), not a diffusion chain: no guidance."""

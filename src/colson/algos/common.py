@@ -293,6 +293,9 @@ class LearnerBase:
     """Attribute names of the modules and optimisers saved in checkpoints."""
     alpha = float("nan")
     """QSM's alpha; learners without one log NaN."""
+    OFFLINE = False
+    """True for learners that learn from the pre-filled demonstrations only (BC): the loop stores none of the
+    transitions they play."""
 
     def _setup(self, cfg, obs_spec: "ObsSpec", seed: int, device: str) -> tuple[int, int, int]:
         """Config, spec, device, discount, sampling generator and update count; seeds torch's global RNG for the
