@@ -53,6 +53,23 @@ def test_train_step_writes_improved_actions_back_to_the_sampled_memory_rows_only
             np.testing.assert_array_equal(replay.data[k][: len(replay)], before[k], err_msg=k)
 
 
+def test_without_accumulation_the_memory_stays_the_action_taken_and_improvement_starts_there():
+    algo = _learner(accumulate=False)
+    replay = replay_for(algo)
+    replay.put(MEMORY, np.arange(len(replay)), np.zeros((len(replay), 2)))  # a memory that must be ignored
+    before = replay.data[MEMORY][: len(replay)].copy()
+    seen = []
+    algo.improve_actions = lambda s, actions: (seen.append(actions.clone()), DIPO.improve_actions(algo, s, actions))[1]
+    algo.train_step(replay, np.random.default_rng(3))
+    np.testing.assert_array_equal(replay.data[MEMORY][: len(replay)], before)
+    probe = np.random.default_rng(3)
+    probe.integers(0, len(replay), TINY.batch_size)  # the critic batch
+    rows = probe.integers(0, len(replay), TINY.batch_size)
+    np.testing.assert_array_equal(seen[0].numpy(), replay.data["action"][rows])
+    with pytest.raises(ValueError, match="dipo.accumulate"):
+        DIPOConfig(accumulate="no")
+
+
 def test_behaviour_cloning_step_concentrates_the_chain_at_the_demonstrated_action():
     a_demo = torch.tensor([0.6, -0.4])
     algo = DIPO(replace(TINY, actor_lr=3e-3), DIPOConfig(), ObsSpec(), seed=0)

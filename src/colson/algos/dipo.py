@@ -13,7 +13,8 @@ transition, initialised to the action taken. One `train_step` on the replay D:
     (3) L_critic = mean_B (Q_1(s, a) - y)^2 + mean_B (Q_2(s, a) - y)^2             Adam, grad norm <= grad_clip
     (4) an independent batch (s, a~) of the memory; a fresh Adam(lr = action_lr) over a~, K times:
             g = grad_a~ [-sum_B min_i Q_i(s, a~)],  g <- g min(1, A ratio / |g|_F),  Adam step,  a~ <- clip(a~)
-        and write a~ back to the memory, so improvements accumulate over updates
+        and write a~ back to the memory, so improvements accumulate over updates (`accumulate`; off: a~ starts
+        from the action taken every time and nothing is written back)
     (5) L_bc = mean_B mean_A (eps - eps_theta(sqrt(abar_k) a~ + sqrt(1 - abar_k) eps, k, c(s)))^2,  k ~ U{0..T-1}
         (plain diffusion behaviour cloning of the improved actions)                 Adam, grad norm <= grad_clip
     (6) Q'_i <- (1 - tau) Q'_i + tau Q_i;  theta' <- (1 - tau_a) theta' + tau_a theta
@@ -63,6 +64,9 @@ class DIPOConfig:
     """Polyak rate of the target actor (6)."""
     eval_noise_scale: float = 0.0
     """Chain noise scale of validation and of the shipped policy (DIPO evaluates the posterior-mean chain)."""
+    accumulate: bool = True
+    """Write improved actions back to the memory, so that a row's improvements add up over updates (DIPO's code);
+    False improves the action taken afresh at every visit, at most K * action_lr away from it."""
 
     def __post_init__(self) -> None:
         for name in ("action_lr", "action_grad_ratio"):
@@ -74,6 +78,8 @@ class DIPOConfig:
             raise ValueError(f"dipo.grad_clip must be >= 0 (0: no clip); got {self.grad_clip!r}")
         if not 0 < self.actor_target_tau <= 1:
             raise ValueError(f"dipo.actor_target_tau must be in (0, 1]; got {self.actor_target_tau!r}")
+        if not isinstance(self.accumulate, bool):
+            raise ValueError(f"dipo.accumulate must be true or false; got {self.accumulate!r}")
         if not 0 <= self.eval_noise_scale <= 1:
             raise ValueError(f"dipo.eval_noise_scale must be in [0, 1]; got {self.eval_noise_scale!r}")
 
@@ -142,8 +148,9 @@ class DIPO(LearnerBase):
         # Eq. (4): action gradient on an independent memory batch, written back.
         idx = replay.sample_indices(cfg.batch_size, rng)
         mem = make_batch(replay.get(idx))
-        improved, q_gain = self.improve_actions(mem.obs, mem.extra[MEMORY])
-        replay.put(MEMORY, idx, improved.numpy())
+        improved, q_gain = self.improve_actions(mem.obs, mem.extra[MEMORY] if self.dipo.accumulate else mem.action)
+        if self.dipo.accumulate:
+            replay.put(MEMORY, idx, improved.numpy())
 
         # Eq. (5).
         metrics = self.bc_update(mem.obs, improved)
