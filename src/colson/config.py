@@ -18,6 +18,7 @@ import yaml
 
 from colson.algos import ALGOS
 from colson.algos.awac import AWACConfig
+from colson.algos.awr import AWRConfig
 from colson.algos.bc import BCConfig
 from colson.algos.dipo import DIPOConfig
 from colson.algos.qsm import QSMConfig
@@ -190,7 +191,7 @@ class TrainConfig:
 
     algo: str = "qsm-a"
     """qsm (fixed alpha) or qsm-a (alpha annealed linearly; for these two a label, the alpha fields decide), or
-    the baselines dipo, awac and bc."""
+    the baselines dipo, awac, awr and bc."""
     seed: int = 0
     """Seeds networks, sampling, minibatches and the training case range."""
     sim: SimParams = field(default_factory=SimParams)
@@ -201,6 +202,8 @@ class TrainConfig:
     """DIPO's own fields (used only with algo dipo)."""
     awac: AWACConfig = field(default_factory=AWACConfig)
     """AWAC's own fields and Gaussian policy (used only with algo awac)."""
+    awr: AWRConfig = field(default_factory=AWRConfig)
+    """AWR's own fields, V network and Gaussian policy (used only with algo awr)."""
     bc: BCConfig = field(default_factory=BCConfig)
     """BC's own fields and Gaussian policy (used only with algo bc)."""
     num_episodes: int = 100_000
@@ -260,14 +263,14 @@ critic target's bootstrap action only (acting, validation and evaluation keep T 
 batched chain while collecting. Numbers in benchmarks/train_throughput.py."""
 
 
-BC_LOOP = {
-    "num_episodes": 5000,
-    "updates_per_episode": 6.0,
-    "val_every_episodes": 500,
+ALGO_LOOP = {
+    "bc": {"num_episodes": 5000, "updates_per_episode": 6.0, "val_every_episodes": 500},
+    "awr": {"updates_per_episode": 4.0},
 }
-"""BC learns from the pre-fill only, so its online episodes only pace its updates and validations: 30,000
-minibatches of 128 are about 50 passes over the 2000 demonstration episodes (CrowdNav's imitation learning runs
-50 epochs)."""
+"""Loop fields of the baselines' presets. BC learns from the pre-fill only, so its online episodes only pace its
+updates and validations: 30,000 minibatches of 128 are about 50 passes over the 2000 demonstration episodes
+(CrowdNav's imitation learning runs 50 epochs). AWR takes 4 updates (1 V and 5 policy steps each) per ~45-step
+episode, near its code's 200 V and 1000 policy steps per 2048 samples."""
 
 
 def preset(algo: str) -> TrainConfig:
@@ -277,8 +280,8 @@ def preset(algo: str) -> TrainConfig:
     cfg = replace(TrainConfig(algo=algo), **CPU_BUDGET)
     if algo == "qsm":  # fixed alpha = 400
         cfg = replace(cfg, **{"qsm.alpha_start": cfg.qsm.alpha_end})
-    if algo == "bc":
-        cfg = replace(cfg, **BC_LOOP)
+    if algo in ALGO_LOOP:
+        cfg = replace(cfg, **ALGO_LOOP[algo])
     return cfg
 
 

@@ -85,8 +85,7 @@ def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig
     if actor_state is None:
         raise ckpt.CheckpointError(f"{path} holds no actor weights")
     if cfg.algo in GAUSSIAN_ALGOS:
-        actor_cfg = cfg.bc.actor if cfg.algo == "bc" else cfg.awac.actor
-        actor = GaussianActor(actor_cfg, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
+        actor = GaussianActor(getattr(cfg, cfg.algo).actor, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)  # its section
     else:
         actor = DiffusionActor(cfg.qsm.denoiser, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
     ckpt.load_module(actor, actor_state, "actor", path)

@@ -6,10 +6,10 @@
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
 
 The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline, `colson.algos.dipo.DIPO`,
-`colson.algos.awac.AWAC`, `colson.algos.bc.BC`) supplies the loop interface (`colson.algos.common.LearnerBase`):
-act, train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its
-state. An OFFLINE learner (BC) plays the online episodes without storing them: it learns from the pre-fill only,
-and its episodes are its learning curve.
+`colson.algos.awac.AWAC`, `colson.algos.awr.AWR`, `colson.algos.bc.BC`) supplies the loop interface
+(`colson.algos.common.LearnerBase`): act, train_step(replay, rng), set_progress(episodes), its extra replay
+columns, the warm-start steps and its state. An OFFLINE learner (BC) plays the online episodes without storing
+them: it learns from the pre-fill only, and its episodes are its learning curve.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
 success and collision, timeouts bootstrap.
@@ -44,6 +44,7 @@ from colson import checkpoint as ckpt
 from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, make_batch, obs_to_tensors, pad_humans,
                                  returns_to_go, transition_columns, velocity_to_action)
 from colson.algos.awac import AWAC
+from colson.algos.awr import AWR
 from colson.algos.bc import BC
 from colson.algos.dipo import DIPO
 from colson.algos.qsm import QSM
@@ -52,7 +53,7 @@ from colson.io import atomic_write_text, folder_lock
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
 
-Learner = QSM | DIPO | AWAC | BC
+Learner = QSM | DIPO | AWAC | AWR | BC
 
 CSV_FIELDS = ("episodes", "env_steps", "updates", "wall_s", "episodes_per_s", "alpha", "success_rate",
               "collision_rate", "timeout_rate", "episode_steps", "critic_loss", "score_loss", "q1", "target_q",
@@ -248,9 +249,12 @@ class _Signals:
 
 
 def make_learner(cfg: TrainConfig, spec: ObsSpec) -> Learner:
-    """The learner of `cfg.algo` (QSM for qsm and qsm-a, DIPO, AWAC, BC), freshly initialised from `cfg.seed`."""
+    """The learner of `cfg.algo` (QSM for qsm and qsm-a, DIPO, AWAC, AWR, BC), freshly initialised from
+    `cfg.seed`."""
     if cfg.algo == "bc":
         return BC(cfg.qsm, cfg.bc, spec, seed=cfg.seed)
+    if cfg.algo == "awr":
+        return AWR(cfg.qsm, cfg.awr, spec, seed=cfg.seed)
     if cfg.algo == "dipo":
         return DIPO(cfg.qsm, cfg.dipo, spec, seed=cfg.seed)
     if cfg.algo == "awac":
@@ -292,7 +296,7 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
 
 def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
     """Regress the critics onto the pre-filled demonstrations' discounted returns, then as many actor steps
-    (QSM: the score network fitted to the warm critics, Eq. 6 at the starting alpha; DIPO and AWAC: behaviour
+    (QSM: the score network fitted to the warm critics, Eq. 6 at the starting alpha; the baselines: behaviour
     cloning of the demonstrations), so that the first online episodes already follow them. No-op with 0 updates.
     """
     if cfg.critic_warm_start_updates <= 0:
@@ -309,7 +313,7 @@ def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rn
 
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
           extend_to: int | None = None) -> Path:
-    """Train the learner of cfg.algo (QSM, QSM-A, DIPO, AWAC, BC) and keep the best actor by val success.
+    """Train the learner of cfg.algo (QSM, QSM-A, DIPO, AWAC, AWR, BC) and keep the best actor by val success.
 
     Args:
         cfg: the run's configuration (written to out_dir/config.yaml; on resume it must equal that file).
@@ -358,8 +362,9 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
 
     if resume:
         state, meta, replay_arrays = ckpt.load(last_path, with_replay=True)
-        for name in ("actor", "critic", "critic_targ")[:1 if algo.OFFLINE else 3]:
-            ckpt.check_shapes(getattr(algo, name), state["algo"][name], name, last_path)
+        for name in algo.STATE:
+            if isinstance(getattr(algo, name), torch.nn.Module):
+                ckpt.check_shapes(getattr(algo, name), state["algo"][name], name, last_path)
         algo.load_state_dict(state["algo"])
         replay.load_state_arrays(replay_arrays)
         rng.bit_generator.state = meta["numpy_rng"]

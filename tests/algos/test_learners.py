@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from colson.algos.awac import AWAC, AWACConfig
+from colson.algos.awr import AWR, AWRConfig
 from colson.algos.bc import BC, BCConfig
 from colson.algos.common import ObsSpec, ReplayBuffer, transition_columns
 from colson.algos.dipo import DIPO, DIPOConfig
@@ -20,6 +21,8 @@ LEARNERS = {
     "qsm": lambda cfg, seed: QSM(cfg, ObsSpec(), seed=seed),
     "dipo": lambda cfg, seed: DIPO(cfg, DIPOConfig(action_gradient_steps=3), ObsSpec(), seed=seed),
     "awac": lambda cfg, seed: AWAC(cfg, AWACConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
+    "awr": lambda cfg, seed: AWR(cfg, AWRConfig(actor=GaussianConfig(hidden=(32, 32), tanh_mean=False, fixed_std=0.4),
+                                                refresh_every=10), ObsSpec(), seed=seed),
     "bc": lambda cfg, seed: BC(cfg, BCConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
 }
 WITH_CRITIC = [name for name in LEARNERS if name != "bc"]

@@ -1,4 +1,5 @@
-"""Q networks: each critic owns its GNN encoder and maps [c_Q(s), a] to a scalar through a Mish MLP.
+"""Q networks: each critic owns its GNN encoder and maps [c_Q(s), a] to a scalar through a Mish MLP; and AWR's
+state-value network V(s).
 
 Mish rather than ReLU because QSM trains the actor on grad_a Q (algos/qsm.py, Eq. 6): a
 ReLU critic has a piecewise-constant action gradient, a Mish one a smooth gradient field.
@@ -71,3 +72,21 @@ class TwinCritic(nn.Module):
 
     def forward(self, robot, humans, mask, action) -> tuple[torch.Tensor, torch.Tensor]:
         return self.q1(robot, humans, mask, action), self.q2(robot, humans, mask, action)
+
+
+class ValueNet(nn.Module):
+    """V(s) with its own encoder and a ReLU MLP (AWR's state-value critic)."""
+
+    def __init__(self, cfg: CriticConfig, gnn_cfg: GNNConfig, robot_dim: int = 5, human_dim: int = 4):
+        super().__init__()
+        self.encoder = CrowdGNN(gnn_cfg, robot_dim, human_dim)
+        sizes = [self.encoder.out_dim, *cfg.hidden]
+        layers: list[nn.Module] = []
+        for a, b in zip(sizes[:-1], sizes[1:]):
+            layers += [nn.Linear(a, b), nn.ReLU()]
+        layers.append(nn.Linear(sizes[-1], 1))
+        self.head = nn.Sequential(*layers)
+
+    def forward(self, robot, humans, mask) -> torch.Tensor:
+        """(B, 5), (B, N, 4), (B, N) -> (B,) V(s)."""
+        return self.head(self.encoder(robot, humans, mask)).squeeze(-1)
