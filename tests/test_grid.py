@@ -80,6 +80,25 @@ def test_train_cells_are_named_by_the_config_content(tmp_path):
     assert grid.result_path(one.cells[0], tmp_path).parent == tmp_path / "train"
 
 
+def test_a_train_grid_takes_one_config_per_algorithm_and_the_preset_for_the_others(tmp_path):
+    (tmp_path / "q.yaml").write_text("algo: qsm-a\n")
+    (tmp_path / "b.yaml").write_text("algo: bc\n")
+    g = grid.parse_grid({"mode": "train", "methods": ["qsm-a", "bc", "awac"], "config": {"qsm-a": "q.yaml",
+                                                                                    "bc": "b.yaml"}},
+                        base_dir=tmp_path)
+    by_algo = {c.policy: c for c in g.cells}
+    assert by_algo["qsm-a"].config == str(tmp_path / "q.yaml") and by_algo["bc"].config == str(tmp_path / "b.yaml")
+    assert by_algo["awac"].config is None and "--config" not in by_algo["awac"].command()
+    assert by_algo["qsm-a"].config_digest != by_algo["bc"].config_digest
+    with pytest.raises(grid.GridError, match=r"config.*dipo not among the methods \(qsm-a, bc, awac\)"):
+        grid.parse_grid({"mode": "train", "methods": ["qsm-a", "bc", "awac"], "config": {"dipo": "q.yaml"}},
+                        base_dir=tmp_path)
+    with pytest.raises(grid.GridError, match=r"config\.bc': no such file"):
+        grid.parse_grid({"mode": "train", "methods": ["bc"], "config": {"bc": "missing.yaml"}}, base_dir=tmp_path)
+    with pytest.raises(grid.GridError, match="must be a TrainConfig YAML path or a mapping"):
+        grid.parse_grid({"mode": "train", "methods": ["bc"], "config": 3})
+
+
 def test_train_cells_write_a_summary_and_a_training_curve_and_resume_a_started_run(tmp_path, monkeypatch):
     from colson import api
 

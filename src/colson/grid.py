@@ -30,7 +30,8 @@ ORCA and constant_velocity are deterministic: they get one cell whatever `seeds`
 variant (guidance steers diffusion policies only).
 
 Train spec: `mode: train`, `methods` are algorithms (qsm, qsm-a, dipo, awac, awr, bc), with `seeds`, `config` (a
-TrainConfig YAML, default the shipped preset), `train_episodes` and `cpus_per_cell`. A cell trains into
+TrainConfig YAML, or a mapping of algorithm to YAML such as {qsm-a: configs/qsm-a-cpu.yaml, bc:
+configs/bc-cpu.yaml}; default the shipped preset), `train_episodes` and `cpus_per_cell`. A cell trains into
 OUT_DIR/runs/ALGO-seedN/ (resuming from its last checkpoint when one is there), writes its summary to
 OUT_DIR/train/<name>.json and copies its progress log to OUT_DIR/<name>.csv, which `colson report` draws as a
 training curve. An eval grid then points at the results as {method: QSM-A, policy:
@@ -250,16 +251,31 @@ def _parse_train(spec: dict, seeds: list[int], cpus, base_dir: Path | None) -> G
 
     algos = _choices("methods", _as_list(spec, "methods", []), ALGOS)
     config = spec.get("config")
-    digest = None
-    if config is not None:
-        path = Path(config) if base_dir is None or Path(config).is_absolute() else Path(base_dir) / config
-        if not path.is_file():
-            raise GridError(f"grid key 'config': no such file {path}")
-        config, digest = str(path), hashlib.sha1(path.read_bytes()).hexdigest()[:12]
+    if isinstance(config, dict):  # one config per algorithm; the others take their preset
+        unknown = sorted(set(config) - set(algos))
+        if unknown:
+            raise GridError(f"grid key 'config': {', '.join(map(str, unknown))} not among the methods "
+                            f"({', '.join(algos)})")
+        per_algo = {a: _config_file(config.get(a), f"config.{a}", base_dir) for a in algos}
+    else:
+        per_algo = dict.fromkeys(algos, _config_file(config, "config", base_dir))
     episodes = _int("train_episodes", spec.get("train_episodes"), low=1, allow_none=True)
-    cells = tuple(Cell(mode="train", method=a, policy=a, seed=s, config=config, config_digest=digest,
+    cells = tuple(Cell(mode="train", method=a, policy=a, seed=s, config=per_algo[a][0], config_digest=per_algo[a][1],
                        train_episodes=episodes) for a, s in itertools.product(algos, seeds))
     return Grid(cells=cells, cpus_per_cell=cpus or 1)
+
+
+def _config_file(config, key: str, base_dir: Path | None) -> tuple[str | None, str | None]:
+    """(path, digest of its text) of a train config; (None, None) for the preset."""
+    if config is None:
+        return None, None
+    if not isinstance(config, (str, os.PathLike)):
+        raise GridError(f"grid key '{key}' must be a TrainConfig YAML path or a mapping of algorithm to path; "
+                        f"got {config!r}")
+    path = Path(config) if base_dir is None or Path(config).is_absolute() else Path(base_dir) / config
+    if not path.is_file():
+        raise GridError(f"grid key '{key}': no such file {path}")
+    return str(path), hashlib.sha1(path.read_bytes()).hexdigest()[:12]
 
 
 def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
