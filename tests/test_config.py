@@ -44,7 +44,7 @@ def test_partial_yaml_takes_defaults_and_lists_become_tuples():
     assert cfg.sim == SimParams()
 
 
-@pytest.mark.parametrize("algo", ["qsm", "qsm-a", "dipo", "awac", "awr", "bc"])
+@pytest.mark.parametrize("algo", ["qsm", "qsm-a", "dipo", "awac", "awr", "bc", "qvpo"])
 def test_shipped_yaml_matches_the_preset(algo):
     assert from_yaml(CONFIGS / f"{algo}.yaml", TrainConfig) == preset(algo)
     assert load_train_config(algo) == preset(algo)

@@ -22,7 +22,7 @@ from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
 from colson.nets.gnn import GNNConfig
 from colson.nets.gaussian import GaussianConfig
-from colson.policy import GaussianPolicy, load_policy
+from colson.policy import BestOfNPolicy, GaussianPolicy, load_policy
 from colson.sim.state import SimParams
 
 TINY = TrainConfig(
@@ -155,7 +155,7 @@ def test_env_snapshots_from_before_per_pedestrian_speeds_restore_at_v_pref():
     assert np.all(fresh.state.human_speed == TINY.sim.human_v_pref)
 
 
-@pytest.mark.parametrize("algo", ["dipo", "awac", "awr", "bc"])
+@pytest.mark.parametrize("algo", ["dipo", "awac", "awr", "bc", "qvpo"])
 def test_baselines_train_in_the_same_loop_resume_exactly_and_ship_their_policy(tmp_path, algo):
     small = GaussianConfig(hidden=(32, 32))
     cfg = dataclasses.replace(TINY, algo=algo, checkpoint_every_episodes=10,
@@ -183,6 +183,13 @@ def test_baselines_train_in_the_same_loop_resume_exactly_and_ship_their_policy(t
         improved = np.any(replay["col.memory_action"] != replay["col.action"], axis=-1)
         assert 0 < improved.mean() < 1  # the action gradient rewrote the memory rows it was given
         assert policy.noise_scale == 0.0  # evaluated with the posterior-mean chain, as it validated
+    elif algo == "qvpo":  # acts by its critics, which the policy file carries
+        assert isinstance(policy, BestOfNPolicy) and policy.samples == cfg.qvpo.eval_samples
+        with pytest.raises(ValueError, match="guidance is not available"):
+            api.make_policy(str(best), ("wall",))
+        one, _ = api.evaluate(api.EvalSpec(policy=str(best), episodes=3))
+        split, _ = api.evaluate(api.EvalSpec(policy=str(best), episodes=3, batch_size=1))
+        assert one["success_rate"] == split["success_rate"] and one["nav_time"] == split["nav_time"]
     else:
         assert isinstance(policy, GaussianPolicy)
         with pytest.raises(ValueError, match="guidance applies to diffusion policies only"):

@@ -102,7 +102,7 @@ def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 
 
     from colson.eval.rollouts import TrainedRobot
     from colson.guidance.rollout import GuidedDiffusionRobot
-    from colson.policy import GaussianPolicy, load_policy
+    from colson.policy import BestOfNPolicy, GaussianPolicy, load_policy
 
     torch.set_num_threads(torch_threads)
     policy = load_policy(name)
@@ -111,6 +111,9 @@ def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 
             raise ValueError(f"guidance applies to diffusion policies only; {name!r} is a Gaussian policy "
                              f"({policy.config.algo})")
         return TrainedRobot(policy, name=name)
+    if isinstance(policy, BestOfNPolicy) and guidance:
+        raise ValueError(f"guidance is not available for {name!r} ({policy.config.algo}), whose action is the best "
+                         f"of several chains by Q")
     return GuidedDiffusionRobot(policy, parse_guidance(guidance), name=name)
 
 

@@ -20,6 +20,7 @@ from colson.algos import ALGOS
 from colson.algos.awac import AWACConfig
 from colson.algos.awr import AWRConfig
 from colson.algos.bc import BCConfig
+from colson.algos.qvpo import QVPOConfig
 from colson.algos.dipo import DIPOConfig
 from colson.algos.qsm import QSMConfig
 from colson.sim.state import SPLIT_SIZE, SimParams
@@ -191,7 +192,7 @@ class TrainConfig:
 
     algo: str = "qsm-a"
     """qsm (fixed alpha) or qsm-a (alpha annealed linearly; for these two a label, the alpha fields decide), or
-    the baselines dipo, awac, awr and bc."""
+    the baselines dipo, awac, awr, bc and qvpo."""
     seed: int = 0
     """Seeds networks, sampling, minibatches and the training case range."""
     sim: SimParams = field(default_factory=SimParams)
@@ -206,6 +207,8 @@ class TrainConfig:
     """AWR's own fields, V network and Gaussian policy (used only with algo awr)."""
     bc: BCConfig = field(default_factory=BCConfig)
     """BC's own fields and Gaussian policy (used only with algo bc)."""
+    qvpo: QVPOConfig = field(default_factory=QVPOConfig)
+    """QVPO's own fields (used only with algo qvpo)."""
     num_episodes: int = 100_000
     """Online training episodes (paper: 100,000), counted after the pre-fill."""
     prefill_episodes: int = 2000

@@ -29,7 +29,7 @@ Eval spec (only `methods` is required; lists may be given as a single value):
 ORCA and constant_velocity are deterministic: they get one cell whatever `seeds` holds, and no guidance
 variant (guidance steers diffusion policies only).
 
-Train spec: `mode: train`, `methods` are algorithms (qsm, qsm-a, dipo, awac, awr, bc), with `seeds`, `config` (a
+Train spec: `mode: train`, `methods` are algorithms (qsm, qsm-a, dipo, awac, awr, bc, qvpo), with `seeds`, `config` (a
 TrainConfig YAML, or a mapping of algorithm to YAML such as {qsm-a: configs/qsm-a-cpu.yaml, bc:
 configs/bc-cpu.yaml}; default the shipped preset), `train_episodes` and `cpus_per_cell`. A cell trains into
 OUT_DIR/runs/ALGO-seedN/ (resuming from its last checkpoint when one is there), writes its summary to

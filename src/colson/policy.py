@@ -3,7 +3,8 @@
 `load_policy("qsm-a")` / `load_policy("qsm")` load the shipped policies from `src/colson/pretrained/`;
 any other argument is a path to a `.safetensors` checkpoint (an actor file such as a run's best.safetensors, or
 a full training checkpoint such as last.safetensors). The checkpoint's training config decides the class:
-`DiffusionPolicy` (qsm, qsm-a, dipo) or `GaussianPolicy` (awac, bc).
+`DiffusionPolicy` (qsm, qsm-a, dipo), `BestOfNPolicy` (qvpo: a diffusion policy that acts by its critics) or
+`GaussianPolicy` (awac, awr, bc).
 
 Guidance terms are (cost_fn, weight) pairs; cost_fn(x0_hat, k) gets x0_hat (B, 2) in action units, so the
 velocity it stands for is `policy.v_pref * x0_hat` (m/s), and returns a (B,) cost that the sampler lowers.
@@ -21,6 +22,7 @@ from colson import checkpoint as ckpt
 from colson.algos import GAUSSIAN_ALGOS
 from colson.algos.common import action_to_velocity, obs_to_tensors
 from colson.config import TrainConfig, from_dict
+from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
 from colson.nets.gaussian import GaussianActor
 from colson.nets.schedule import GuidanceTerm
@@ -74,9 +76,9 @@ class _TrainedPolicy:
         return float(v[0]), float(v[1])
 
 
-def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig]:
-    """The actor, of its learner's kind, and the training config of a checkpoint (a policy file or a full
-    training checkpoint)."""
+def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig, dict]:
+    """The actor, of its learner's kind, the training config and the weights of a checkpoint (a policy file or
+    a full training checkpoint)."""
     state, meta, _ = ckpt.load(path)
     if "config" not in meta:
         raise ckpt.CheckpointError(f"{path} has no training config in its sidecar")
@@ -89,7 +91,17 @@ def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig
     else:
         actor = DiffusionActor(cfg.qsm.denoiser, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
     ckpt.load_module(actor, actor_state, "actor", path)
-    return actor, cfg
+    return actor, cfg, state
+
+
+def _load_critic(path: Path, cfg: TrainConfig, state: dict) -> TwinCritic:
+    """The critics a policy that acts by Q (QVPO) ships beside its actor."""
+    critic_state = state.get("critic") if "critic" in state else state.get("algo", {}).get("critic")
+    if critic_state is None:
+        raise ckpt.CheckpointError(f"{path} holds no critic weights, which a {cfg.algo} policy acts by")
+    critic = TwinCritic(cfg.qsm.critic, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
+    ckpt.load_module(critic, critic_state, "critic", path)
+    return critic
 
 
 class DiffusionPolicy(_TrainedPolicy):
@@ -119,7 +131,7 @@ class DiffusionPolicy(_TrainedPolicy):
     @classmethod
     def from_checkpoint(cls, path: str | Path, seed: int = 0, name: str | None = None) -> "DiffusionPolicy":
         path = Path(path)
-        actor, cfg = _load_actor(path)
+        actor, cfg, _ = _load_actor(path)
         if not isinstance(actor, DiffusionActor):
             raise ckpt.CheckpointError(f"{path} holds a Gaussian policy ({cfg.algo}); load it with load_policy")
         return cls._from_parts(actor, cfg, seed, name or path.stem)
@@ -174,12 +186,41 @@ class GaussianPolicy(_TrainedPolicy):
         return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
 
 
+class BestOfNPolicy(DiffusionPolicy):
+    """QVPO's trained policy: `samples` full chains per state, the one its critics rate highest executed.
+
+    Noise injected through `act(noise=...)` is (T + 1, B samples, 2), state-major (row b samples + j is state
+    b's j-th chain), which `colson.guidance.rollout.row_noise(..., samples=)` draws per case. No guidance.
+    """
+
+    def __init__(self, actor: DiffusionActor, critic: TwinCritic, config: TrainConfig, seed: int = 0,
+                 name: str = "qvpo", num_threads: int | None = 1):
+        super().__init__(actor, config, seed=seed, name=name, num_threads=num_threads)
+        self.critic = critic.eval().requires_grad_(False)
+        self.samples = int(config.qvpo.eval_samples)
+
+    def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
+            deterministic: bool = True, noise: torch.Tensor | None = None) -> np.ndarray:
+        """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref: the best of `samples` chains by Q."""
+        from colson.algos.qvpo import best_of_n
+
+        if guidance:
+            raise ValueError(f"guidance is not available for {self.name} ({self.config.algo}), whose action is the "
+                             f"best of several chains by Q")
+        t = self._inputs(obs)
+        with torch.inference_mode():
+            a = best_of_n(self.actor, self.critic, t, self.samples, generator=self.generator, noise=noise)
+        return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
+
+
 def policy_from_checkpoint(path: str | Path, seed: int = 0, name: str | None = None):
-    """`GaussianPolicy` or `DiffusionPolicy`, as the checkpoint's training config says."""
+    """`GaussianPolicy`, `BestOfNPolicy` or `DiffusionPolicy`, as the checkpoint's training config says."""
     path = Path(path)
-    actor, cfg = _load_actor(path)
+    actor, cfg, state = _load_actor(path)
     if isinstance(actor, GaussianActor):
         return GaussianPolicy(actor, cfg, name=name or path.stem)
+    if cfg.algo == "qvpo":
+        return BestOfNPolicy(actor, _load_critic(path, cfg, state), cfg, seed=seed, name=name or path.stem)
     return DiffusionPolicy._from_parts(actor, cfg, seed, name or path.stem)
 
 

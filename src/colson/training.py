@@ -6,9 +6,9 @@
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
 
 The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline, `colson.algos.dipo.DIPO`,
-`colson.algos.awac.AWAC`, `colson.algos.awr.AWR`, `colson.algos.bc.BC`) supplies the loop interface
-(`colson.algos.common.LearnerBase`): act, train_step(replay, rng), set_progress(episodes), its extra replay
-columns, the warm-start steps and its state. An OFFLINE learner (BC) plays the online episodes without storing
+`colson.algos.awac.AWAC`, `colson.algos.awr.AWR`, `colson.algos.bc.BC`, `colson.algos.qvpo.QVPO`) supplies the
+loop interface (`colson.algos.common.LearnerBase`): act, train_step(replay, rng), set_progress(episodes), its
+extra replay columns, the warm-start steps and its state. An OFFLINE learner (BC) plays the online episodes without storing
 them: it learns from the pre-fill only, and its episodes are its learning curve.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
@@ -48,12 +48,13 @@ from colson.algos.awr import AWR
 from colson.algos.bc import BC
 from colson.algos.dipo import DIPO
 from colson.algos.qsm import QSM
+from colson.algos.qvpo import QVPO
 from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
 from colson.io import atomic_write_text, folder_lock
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
 
-Learner = QSM | DIPO | AWAC | AWR | BC
+Learner = QSM | DIPO | AWAC | AWR | BC | QVPO
 
 CSV_FIELDS = ("episodes", "env_steps", "updates", "wall_s", "episodes_per_s", "alpha", "success_rate",
               "collision_rate", "timeout_rate", "episode_steps", "critic_loss", "score_loss", "q1", "target_q",
@@ -180,8 +181,11 @@ def validate(algo: Learner, cfg: TrainConfig) -> dict[str, float]:
 
 
 def save_policy(path: Path, algo: Learner, cfg: TrainConfig, extra: dict) -> Path:
-    """Actor-only checkpoint loadable by colson.policy.load_policy."""
-    return ckpt.save(path, {"actor": algo.eval_actor.state_dict()},
+    """Actor checkpoint (with the critics for learners that act by Q) loadable by colson.policy.load_policy."""
+    weights = {"actor": algo.eval_actor.state_dict()}
+    if algo.eval_critic is not None:
+        weights["critic"] = algo.eval_critic.state_dict()
+    return ckpt.save(path, weights,
                      {"kind": "policy", "config": to_dict(cfg), **extra})
 
 
@@ -249,12 +253,14 @@ class _Signals:
 
 
 def make_learner(cfg: TrainConfig, spec: ObsSpec) -> Learner:
-    """The learner of `cfg.algo` (QSM for qsm and qsm-a, DIPO, AWAC, AWR, BC), freshly initialised from
+    """The learner of `cfg.algo` (QSM for qsm and qsm-a, DIPO, AWAC, AWR, BC, QVPO), freshly initialised from
     `cfg.seed`."""
     if cfg.algo == "bc":
         return BC(cfg.qsm, cfg.bc, spec, seed=cfg.seed)
     if cfg.algo == "awr":
         return AWR(cfg.qsm, cfg.awr, spec, seed=cfg.seed)
+    if cfg.algo == "qvpo":
+        return QVPO(cfg.qsm, cfg.qvpo, spec, seed=cfg.seed)
     if cfg.algo == "dipo":
         return DIPO(cfg.qsm, cfg.dipo, spec, seed=cfg.seed)
     if cfg.algo == "awac":
@@ -313,7 +319,7 @@ def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rn
 
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
           extend_to: int | None = None) -> Path:
-    """Train the learner of cfg.algo (QSM, QSM-A, DIPO, AWAC, AWR, BC) and keep the best actor by val success.
+    """Train the learner of cfg.algo (QSM, QSM-A, DIPO, AWAC, AWR, BC, QVPO) and keep the best actor by val success.
 
     Args:
         cfg: the run's configuration (written to out_dir/config.yaml; on resume it must equal that file).

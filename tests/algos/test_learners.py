@@ -12,6 +12,7 @@ from colson.algos.bc import BC, BCConfig
 from colson.algos.common import ObsSpec, ReplayBuffer, transition_columns
 from colson.algos.dipo import DIPO, DIPOConfig
 from colson.algos.qsm import QSM
+from colson.algos.qvpo import QVPO, QVPOConfig
 from colson.nets.gaussian import GaussianConfig
 from tests.algos.test_qsm import TINY, _batch, _obs
 
@@ -23,6 +24,8 @@ LEARNERS = {
     "awac": lambda cfg, seed: AWAC(cfg, AWACConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
     "awr": lambda cfg, seed: AWR(cfg, AWRConfig(actor=GaussianConfig(hidden=(32, 32), tanh_mean=False, fixed_std=0.4),
                                                 refresh_every=10), ObsSpec(), seed=seed),
+    "qvpo": lambda cfg, seed: QVPO(cfg, QVPOConfig(train_samples=4, eval_samples=3, entropy_samples=2), ObsSpec(),
+                                   seed=seed),
     "bc": lambda cfg, seed: BC(cfg, BCConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
 }
 WITH_CRITIC = [name for name in LEARNERS if name != "bc"]

@@ -1,6 +1,6 @@
 """Learners: QSM / QSM-A (the COLSON method) and the baselines that share its loop."""
 
-ALGOS = ("qsm", "qsm-a", "dipo", "awac", "awr", "bc")
+ALGOS = ("qsm", "qsm-a", "dipo", "awac", "awr", "bc", "qvpo")
 """Names accepted by `colson train --algo` and TrainConfig.algo."""
 
 GAUSSIAN_ALGOS = ("awac", "awr", "bc")

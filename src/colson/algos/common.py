@@ -314,6 +314,9 @@ class LearnerBase:
         """The weights to validate and ship."""
         return self.actor
 
+    eval_critic = None
+    """Critics shipped beside the actor, for policies that act by Q (QVPO's best-of-N); None ships none."""
+
     @property
     def replay_columns(self) -> dict[str, tuple[tuple[int, ...], str]]:
         """Extra replay columns (name -> (per-row shape, dtype)) beyond `transition_columns`' base ones."""

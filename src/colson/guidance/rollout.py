@@ -43,21 +43,24 @@ import torch
 from colson.guidance.costs import build_guidance, check_term
 
 
-def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: int = 2) -> torch.Tensor:
+def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: int = 2,
+              samples: int = 1) -> torch.Tensor:
     """The chain's noise, each row's from its own generator, so a row's actions do not depend on its batch.
 
     Args:
         rngs: one generator per row.
         num_steps: K, the chain length.
         action_dim: A.
+        samples: chains per row (a best-of-N policy); 1 draws exactly what a one-chain row always drew.
 
     Returns:
-        (K + 1, B, A) float32 standard normal draws, the layout `colson.nets.schedule.sample` takes.
+        (K + 1, B samples, A) float32 standard normal draws, the layout `colson.nets.schedule.sample` takes,
+        row b samples + j being row b's j-th chain.
     """
     if len(rngs) == 0:
         return torch.zeros((num_steps + 1, 0, action_dim), dtype=torch.float32)
-    draws = np.stack([rng.standard_normal((num_steps + 1, action_dim)) for rng in rngs], axis=1)  # (K+1, B, A)
-    return torch.from_numpy(draws.astype(np.float32))
+    draws = np.stack([rng.standard_normal((num_steps + 1, samples, action_dim)) for rng in rngs], axis=1)
+    return torch.from_numpy(draws.reshape(num_steps + 1, len(rngs) * samples, action_dim).astype(np.float32))
 
 
 GUIDED_MIN_ROWS = 8
@@ -106,7 +109,8 @@ class GuidedDiffusionRobot:
         b = obs.batch_size
         if len(rngs) != b:
             raise ValueError(f"need one generator per row: {b} rows, {len(rngs)} generators")
-        noise = row_noise(rngs, self.policy.actor.schedule.num_steps, self.policy.actor.action_dim)
+        noise = row_noise(rngs, self.policy.actor.schedule.num_steps, self.policy.actor.action_dim,
+                          getattr(self.policy, "samples", 1))
         if not any(weight > 0 for _, weight in self.terms):  # build_guidance would drop every term
             return self.policy.act(obs, noise=noise)
         obs, noise = pad_rows(obs, noise)
