@@ -21,6 +21,7 @@ import torch
 from colson import checkpoint as ckpt
 from colson.algos import GAUSSIAN_ALGOS
 from colson.algos.common import action_to_velocity, obs_to_tensors
+from colson.algos.qvpo import best_of_n
 from colson.config import TrainConfig, from_dict
 from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
@@ -167,7 +168,8 @@ class DiffusionPolicy(_TrainedPolicy):
 
 
 class GaussianPolicy(_TrainedPolicy):
-    """A trained Gaussian actor (AWAC, BC): acts with its tanh mean, deterministically; no guidance."""
+    """A trained Gaussian actor (AWAC, AWR, BC): acts with its mean, clipped to the action box as in validation,
+    deterministically; no guidance."""
 
     def __init__(self, actor: GaussianActor, config: TrainConfig, name: str = "gaussian", num_threads: int | None = 1):
         super().__init__(actor, config, name, num_threads)
@@ -182,7 +184,7 @@ class GaussianPolicy(_TrainedPolicy):
                              f"({self.config.algo})")
         t = self._inputs(obs)
         with torch.inference_mode():
-            a = self.actor.mean(t.robot, t.humans, t.mask)
+            a = self.actor.mean(t.robot, t.humans, t.mask).clamp(-1.0, 1.0)  # a no-op for tanh means
         return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
 
 
@@ -202,8 +204,6 @@ class BestOfNPolicy(DiffusionPolicy):
     def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
             deterministic: bool = True, noise: torch.Tensor | None = None) -> np.ndarray:
         """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref: the best of `samples` chains by Q."""
-        from colson.algos.qvpo import best_of_n
-
         if guidance:
             raise ValueError(f"guidance is not available for {self.name} ({self.config.algo}), whose action is the "
                              f"best of several chains by Q")
