@@ -1,6 +1,9 @@
 # colson qvpo CPU training, the QVPO baseline on the budget of the shipped QSM-A (qsm-a-cpu-select.yaml): same
-# simulator, encoders, critics, pre-fill, critic warm start, 20k episodes x 2 updates and dense validation. The
-# qsm section's alpha fields are unused; QVPO's own fields are in the qvpo section.
+# simulator, encoders, critics, pre-fill, critic warm start, 20k episodes x 2 updates. Two departures keep it
+# within reach of a CPU: 16 candidate chains per state in the policy step instead of QVPO's 64 (the 64 made an
+# update 0.64 s, 11x QSM's: `python benchmarks/train_throughput.py --quick --config configs/qvpo.yaml`), and a
+# validation every 2000 episodes on 100 val cases (each val step runs 32 full chains per case). The qsm
+# section's alpha fields are unused; QVPO's own fields are in the qvpo section.
 algo: qvpo
 seed: 0
 sim:
@@ -129,7 +132,7 @@ bc:
 qvpo:
   behaviour_samples: 4
   target_samples: 4
-  train_samples: 64
+  train_samples: 16
   entropy_samples: 10
   eval_samples: 32
   entropy_weight: 0.02
@@ -146,7 +149,7 @@ updates_per_episode: 2.0
 replay_capacity: 1000000
 torch_threads: 1
 checkpoint_every_episodes: 2000
-val_every_episodes: 1000
-val_episodes: 300
+val_every_episodes: 2000
+val_episodes: 100
 log_every_episodes: 200
 success_window: 200

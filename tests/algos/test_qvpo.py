@@ -11,15 +11,28 @@ torch.set_num_threads(1)
 SMALL = QVPOConfig(train_samples=8, eval_samples=6, entropy_samples=2)
 
 
+class _KnownQ:
+    """Q = -|a - a*|^2 through the encode / q_from_embedding interface of `colson.nets.critic.Critic`."""
+
+    def __init__(self, a_star):
+        self.a_star = a_star
+
+    def encode(self, robot, humans, mask):
+        return torch.zeros(robot.shape[0], 1)
+
+    def q_from_embedding(self, c, action):
+        return -(action - self.a_star).square().sum(-1)
+
+
 class _KnownCritic(torch.nn.Module):
-    """Twin critics with Q = -|a - a*|^2, callable like TwinCritic."""
+    """Twin critics with Q = -|a - a*|^2, standing in for TwinCritic."""
 
     def __init__(self, a_star):
         super().__init__()
-        self.a_star = a_star
+        self.q1 = self.q2 = _KnownQ(a_star)
 
     def forward(self, robot, humans, mask, action):
-        q = -(action - self.a_star).square().sum(-1)
+        q = self.q1.q_from_embedding(None, action)
         return q, q
 
 

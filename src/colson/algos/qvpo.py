@@ -116,10 +116,11 @@ def candidates(actor: DiffusionActor, critic: TwinCritic, s: ObsTensors, n: int,
         ((B, n, A) actions in [-1, 1], (B, n) min Q).
     """
     b = s.batch_size
-    rep = ObsTensors(*(t.repeat_interleave(n, 0) for t in (s.robot, s.humans, s.mask)))
-    a = actor.sample(rep.robot, rep.humans, rep.mask, schedule=schedule, generator=generator, noise=noise)
-    q1, q2 = critic(rep.robot, rep.humans, rep.mask, a)
-    return a.reshape(b, n, -1), torch.minimum(q1, q2).reshape(b, n)
+    a = actor.sample(s.robot, s.humans, s.mask, schedule=schedule, generator=generator, noise=noise, repeats=n)
+    c1 = critic.q1.encode(s.robot, s.humans, s.mask).repeat_interleave(n, 0)  # each state encoded once
+    c2 = critic.q2.encode(s.robot, s.humans, s.mask).repeat_interleave(n, 0)
+    q = torch.minimum(critic.q1.q_from_embedding(c1, a), critic.q2.q_from_embedding(c2, a))
+    return a.reshape(b, n, -1), q.reshape(b, n)
 
 
 def best_of_n(actor: DiffusionActor, critic: TwinCritic, s: ObsTensors, n: int, **kwargs) -> torch.Tensor:
