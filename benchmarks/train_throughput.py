@@ -3,7 +3,7 @@
 Prints, for the shipped config (configs/qsm-a-cpu.yaml, the one that trained the shipped QSM-A policy):
   * collection: env steps/s with the batched policy (num_envs at once, full 100-step chain, exploration on);
   * updates/s of the learner's train_step at the configured batch size; for a baseline's config
-    (--config configs/dipo-cpu.yaml, awac-cpu.yaml) also its ratio to a QSM update on the same replay;
+    (--config configs/dipo-cpu.yaml, qvpo-cpu.yaml, ...) also its ratio to a QSM update on the same replay;
   * the projected wall time of the full run;
   * action sampling with the full 100-step chain: latency for one robot and actions/s for 256 environments at
     once, each beside a plain sampler measured in the same run (one environment at a time, the encoder and the
