@@ -24,14 +24,13 @@ the ORCA actions (behaviour cloning), standing in for AWAC's offline pre-trainin
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer,
+from colson.algos.common import (Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer,
                                  polyak, regress_critics)
 from colson.algos.qsm import QSMConfig
 from colson.nets.critic import TwinCritic
@@ -60,7 +59,7 @@ class AWACConfig:
             raise ValueError(f"awac.weight_decay must be >= 0; got {self.weight_decay!r}")
 
 
-class AWAC(LearnerBase):
+class AWAC(GaussianLearner):
     """AWAC learner: Gaussian actor, twin critics and the step of Eqs. (1)-(7)."""
 
     STATE = ("actor", "critic", "critic_targ", "actor_opt", "critic_opt")
@@ -74,18 +73,6 @@ class AWAC(LearnerBase):
         self.critic_targ = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.AdamW(self.actor.parameters(), lr=awac.actor_lr, weight_decay=awac.weight_decay)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
-
-    # ----------------------------------------------------------------------------------------------------------
-    def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence | None = None,
-            generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
-            averaged: bool = False) -> np.ndarray:
-        """The tanh mean when `deterministic`, else a clipped draw; (B, A) float32 in [-1, 1]."""
-        if guidance:
-            raise ValueError("guidance applies to diffusion policies only, not to AWAC's Gaussian policy")
-        with torch.inference_mode():
-            mean = self.actor.mean(obs.robot, obs.humans, obs.mask)
-            a = mean if deterministic else self.actor.sample(mean, self.generator if generator is None else generator)
-        return a.numpy().astype(np.float32, copy=False)
 
     # ----------------------------------------------------------------------------------------------------------
     def train_step(self, replay: ReplayBuffer, rng: np.random.Generator) -> dict[str, float]:

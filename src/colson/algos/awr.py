@@ -33,14 +33,13 @@ the demonstrations' Monte Carlo returns, pi by maximum likelihood on their actio
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer, make_batch
+from colson.algos.common import Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer, make_batch
 from colson.algos.qsm import QSMConfig
 from colson.nets.critic import CriticConfig, ValueNet
 from colson.nets.gaussian import GaussianActor, GaussianConfig
@@ -121,7 +120,7 @@ def td_lambda_returns(reward: np.ndarray, v_next: np.ndarray, not_done: np.ndarr
     return out
 
 
-class AWR(LearnerBase):
+class AWR(GaussianLearner):
     """AWR learner: Gaussian actor, V network, the refresh of Eqs. (1)-(2) and the steps of Eqs. (3)-(4)."""
 
     STATE = ("actor", "value", "actor_opt", "value_opt")
@@ -137,18 +136,6 @@ class AWR(LearnerBase):
         self.rows = np.zeros(0, np.int64)  # replay rows of the window
         self.returns = np.zeros(0, np.float32)  # (1) per window row
         self.weights = np.zeros(0, np.float32)  # (2) per window row
-
-    def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence | None = None,
-            generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
-            averaged: bool = False) -> np.ndarray:
-        """The mean (clipped to the box) when `deterministic`, else a clipped draw; (B, A) float32."""
-        if guidance:
-            raise ValueError("guidance applies to diffusion policies only, not to AWR's Gaussian policy")
-        with torch.inference_mode():
-            mean = self.actor.mean(obs.robot, obs.humans, obs.mask)
-            gen = self.generator if generator is None else generator
-            a = mean.clamp(-1.0, 1.0) if deterministic else self.actor.sample(mean, gen)
-        return a.numpy().astype(np.float32, copy=False)
 
     # ----------------------------------------------------------------------------------------------------------
     @torch.no_grad()

@@ -16,13 +16,12 @@ else. Validation and evaluation take the tanh mean.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
-from colson.algos.common import Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer
+from colson.algos.common import Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer
 from colson.algos.qsm import QSMConfig
 from colson.nets.gaussian import GaussianActor, GaussianConfig
 
@@ -41,7 +40,7 @@ class BCConfig:
             raise ValueError(f"bc.lr must be a number > 0; got {self.lr!r}")
 
 
-class BC(LearnerBase):
+class BC(GaussianLearner):
     """Behaviour cloning learner: a Gaussian actor fitted by Eq. (1) to the replay's demonstrations."""
 
     STATE = ("actor", "actor_opt")
@@ -54,17 +53,6 @@ class BC(LearnerBase):
         self.bc = bc
         self.actor = GaussianActor(bc.actor, cfg.gnn, *dims).to(self.device)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=bc.lr)
-
-    def act(self, obs: ObsTensors, deterministic: bool = False, guidance: Sequence | None = None,
-            generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
-            averaged: bool = False) -> np.ndarray:
-        """The tanh mean when `deterministic`, else a clipped draw; (B, A) float32 in [-1, 1]."""
-        if guidance:
-            raise ValueError("guidance applies to diffusion policies only, not to BC's Gaussian policy")
-        with torch.inference_mode():
-            mean = self.actor.mean(obs.robot, obs.humans, obs.mask)
-            a = mean if deterministic else self.actor.sample(mean, self.generator if generator is None else generator)
-        return a.numpy().astype(np.float32, copy=False)
 
     def train_step(self, replay: ReplayBuffer, rng: np.random.Generator) -> dict[str, float]:
         """Eq. (1) on one uniform minibatch of the demonstrations; returns metrics."""

@@ -344,6 +344,25 @@ class LearnerBase:
         self.num_updates = int(state["num_updates"])
 
 
+class GaussianLearner(LearnerBase):
+    """`LearnerBase` of the learners whose `actor` is a `colson.nets.gaussian.GaussianActor` (AWAC, AWR, BC):
+    their shared way of acting."""
+
+    def act(self, obs: ObsTensors, deterministic: bool = False, guidance=None,
+            generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
+            averaged: bool = False) -> np.ndarray:
+        """The mean clipped to the box when `deterministic` (a no-op for a tanh mean), else a clipped draw;
+        (B, A) float32 in [-1, 1]. `noise` and `averaged` are accepted for the loop's sake."""
+        if guidance:
+            raise ValueError(f"guidance applies to diffusion policies only, not to {type(self).__name__}'s Gaussian "
+                             f"policy")
+        with torch.inference_mode():
+            mean = self.actor.mean(obs.robot, obs.humans, obs.mask)
+            gen = self.generator if generator is None else generator
+            a = mean.clamp(-1.0, 1.0) if deterministic else self.actor.sample(mean, gen)
+        return a.numpy().astype(np.float32, copy=False)
+
+
 @torch.no_grad()
 def polyak(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None:
     """theta' <- (1 - tau) theta' + tau theta, in place."""
