@@ -70,6 +70,20 @@ def test_without_accumulation_the_memory_stays_the_action_taken_and_improvement_
         DIPOConfig(accumulate="no")
 
 
+def test_plain_ascent_moves_the_action_by_the_learning_rate_times_the_clipped_gradient():
+    a_star = torch.tensor([0.9, -0.9])
+    algo = _learner(action_optimizer="ascent", action_gradient_steps=1, action_lr=0.5, action_grad_ratio=100.0)
+    algo.critic = _KnownTwin(a_star)
+    start = torch.zeros(4, 2)
+    moved, gain = algo.improve_actions(_obs(4), start)
+    q_grad = -algo.critic.q1.q_from_embedding(None, start.requires_grad_(True)).sum()  # d(-Q)/da at the start
+    (g,) = torch.autograd.grad(q_grad, start)
+    torch.testing.assert_close(moved, (torch.zeros(4, 2) - 0.5 * g).clamp(-1, 1))
+    assert gain > 0
+    with pytest.raises(ValueError, match="dipo.action_optimizer must be one of adam, ascent"):
+        DIPOConfig(action_optimizer="lbfgs")
+
+
 def test_behaviour_cloning_step_concentrates_the_chain_at_the_demonstrated_action():
     a_demo = torch.tensor([0.6, -0.4])
     algo = DIPO(replace(TINY, actor_lr=3e-3), DIPOConfig(), ObsSpec(), seed=0)

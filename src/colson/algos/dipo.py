@@ -13,6 +13,7 @@ transition, initialised to the action taken. One `train_step` on the replay D:
     (3) L_critic = mean_B (Q_1(s, a) - y)^2 + mean_B (Q_2(s, a) - y)^2             Adam, grad norm <= grad_clip
     (4) an independent batch (s, a~) of the memory; a fresh Adam(lr = action_lr) over a~, K times:
             g = grad_a~ [-sum_B min_i Q_i(s, a~)],  g <- g min(1, A ratio / |g|_F),  Adam step,  a~ <- clip(a~)
+        (`action_optimizer: ascent` takes the paper's plain step a~ <- a~ - action_lr g instead of Adam's)
         and write a~ back to the memory, so improvements accumulate over updates (`accumulate`; off: a~ starts
         from the action taken every time and nothing is written back)
     (5) L_bc = mean_B mean_A (eps - eps_theta(sqrt(abar_k) a~ + sqrt(1 - abar_k) eps, k, c(s)))^2,  k ~ U{0..T-1}
@@ -45,6 +46,7 @@ from colson.nets.schedule import GuidanceTerm, q_sample
 
 MEMORY = "memory_action"
 """Replay column of the diffusion memory."""
+ACTION_OPTIMIZERS = ("adam", "ascent")
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,9 @@ class DIPOConfig:
     """Polyak rate of the target actor (6)."""
     eval_noise_scale: float = 0.0
     """Chain noise scale of validation and of the shipped policy (DIPO evaluates the posterior-mean chain)."""
+    action_optimizer: str = "adam"
+    """Step of (4): adam (DIPO's code: a fresh Adam per update, which moves each coordinate by about action_lr
+    per step whatever the gradient's size) or ascent (the paper's a <- a + eta grad_a Q, eta = action_lr)."""
     accumulate: bool = True
     """Write improved actions back to the memory, so that a row's improvements add up over updates (DIPO's code);
     False improves the action taken afresh at every visit, at most K * action_lr away from it."""
@@ -78,6 +83,9 @@ class DIPOConfig:
             raise ValueError(f"dipo.grad_clip must be >= 0 (0: no clip); got {self.grad_clip!r}")
         if not 0 < self.actor_target_tau <= 1:
             raise ValueError(f"dipo.actor_target_tau must be in (0, 1]; got {self.actor_target_tau!r}")
+        if self.action_optimizer not in ACTION_OPTIMIZERS:
+            raise ValueError(f"dipo.action_optimizer must be one of {', '.join(ACTION_OPTIMIZERS)}; "
+                             f"got {self.action_optimizer!r}")
         if not isinstance(self.accumulate, bool):
             raise ValueError(f"dipo.accumulate must be true or false; got {self.accumulate!r}")
         if not 0 <= self.eval_noise_scale <= 1:
@@ -177,7 +185,8 @@ class DIPO(LearnerBase):
         x = actions.detach().clone().requires_grad_(True)
         with torch.no_grad():
             q_before = min_q(x).mean()
-        opt = torch.optim.Adam([x], lr=dipo.action_lr, eps=1e-5)
+        opt = (torch.optim.Adam([x], lr=dipo.action_lr, eps=1e-5) if dipo.action_optimizer == "adam"
+               else torch.optim.SGD([x], lr=dipo.action_lr))
         max_norm = self.spec.action_dim * dipo.action_grad_ratio
         for _ in range(dipo.action_gradient_steps):
             opt.zero_grad(set_to_none=True)
