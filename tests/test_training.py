@@ -116,6 +116,18 @@ def test_resume_after_a_kill_continues_the_same_run(reference_run, tmp_path, sig
     assert episodes == sorted(set(episodes))  # rows after the checkpoint were replaced, not duplicated
 
 
+def test_without_timeout_bootstrap_time_limit_ends_are_stored_as_terminal(reference_run, tmp_path):
+    cfg = dataclasses.replace(TINY, num_episodes=8, bootstrap_timeouts=False, val_every_episodes=0)
+    training.train(cfg, tmp_path / "run", progress=False)
+    for replay, bootstraps in ((np.load(tmp_path / "run" / "last.replay.npz"), False),
+                               (np.load(reference_run[0] / "last.replay.npz"), True)):
+        term, trunc = replay["col.terminated"], replay["col.truncated"]
+        assert trunc.sum() > 0  # the 6 s time limit cuts episodes short
+        assert np.all(term[trunc] != bootstraps)
+    with pytest.raises(ValueError, match="bootstrap_timeouts must be true or false"):
+        dataclasses.replace(TINY, bootstrap_timeouts="no")
+
+
 def test_refuses_to_overwrite_a_run(reference_run):
     with pytest.raises(FileExistsError):
         training.train(TINY, reference_run[0], progress=False)

@@ -218,6 +218,9 @@ class TrainConfig:
     followed by as many score-network steps on the warm critics; 0 = none, the paper's Algorithm 1 as printed."""
     num_envs: int = 32
     """Environments stepped together while collecting (one batched denoising chain for all)."""
+    bootstrap_timeouts: bool = True
+    """Bootstrap the critics' targets at a time-limit end (m = 1, the QSM and baseline codes' handling); False
+    stores it as terminal (m = 0), as CrowdNav's own value learning ends every episode."""
     updates_per_episode: float = 1.0
     """Gradient updates per finished episode (paper: 1); fractions accumulate."""
     replay_capacity: int = 1_000_000
@@ -244,6 +247,8 @@ class TrainConfig:
         for name in ("num_envs", "replay_capacity", "torch_threads", "checkpoint_every_episodes", "val_episodes",
                      "log_every_episodes", "success_window"):
             _check_int(self, name, 1)
+        if not isinstance(self.bootstrap_timeouts, bool):
+            raise ValueError(f"bootstrap_timeouts must be true or false; got {self.bootstrap_timeouts!r}")
         upe = self.updates_per_episode
         if isinstance(upe, bool) or not isinstance(upe, (int, float)) or not math.isfinite(upe) or upe < 0:
             raise ValueError(f"updates_per_episode must be a finite number >= 0; got {upe!r}")

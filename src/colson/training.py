@@ -12,7 +12,7 @@ extra replay columns, the warm-start steps and its state. An OFFLINE learner (BC
 without storing them: it learns from the pre-fill only, and its episodes are its learning curve.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
-success and collision, timeouts bootstrap.
+success and collision, timeouts bootstrap (unless `bootstrap_timeouts` is off: then they are stored as terminal).
 
 Exact resume: a checkpoint holds the learner (networks, optimiser moments, torch generator, alpha), the
 minibatch generator, the loop counters, the replay buffer and the environment (its `CrowdState` arrays and case
@@ -279,6 +279,11 @@ def _store(replay: ReplayBuffer, obs: Observation, action: np.ndarray, reward, n
                episode_id=episode_ids.copy(), step_idx=(steps - 1).astype(np.int32), **extra)
 
 
+def _terminal(cfg: TrainConfig, terminated: np.ndarray, truncated: np.ndarray) -> np.ndarray:
+    """The stored `terminated` flag (m = 0 where set): time-limit ends too when timeouts do not bootstrap."""
+    return terminated if cfg.bootstrap_timeouts else terminated | truncated
+
+
 def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
              episode_ids: np.ndarray, loop: LoopState, algo: Learner) -> Observation:
     """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
@@ -289,8 +294,8 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
         action = velocity_to_action(vel, v_pref)
         obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
         pin_torch_threads(cfg.torch_threads)
-        _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids, info["episode_steps"],
-               algo.replay_rows(action))
+        _store(replay, obs, action, r, info["final_obs"], _terminal(cfg, term, trunc), trunc, episode_ids,
+               info["episode_steps"], algo.replay_rows(action))
         ended = term | trunc
         done += int(ended.sum())
         k = int(ended.sum())
@@ -410,8 +415,8 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
                 obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
                 pin_torch_threads(cfg.torch_threads)
                 if not algo.OFFLINE:
-                    _store(replay, obs, action, r, info["final_obs"], term, trunc, episode_ids,
-                           info["episode_steps"], algo.replay_rows(action))
+                    _store(replay, obs, action, r, info["final_obs"], _terminal(cfg, term, trunc), trunc,
+                           episode_ids, info["episode_steps"], algo.replay_rows(action))
                 loop.env_steps += cfg.num_envs
                 ended = term | trunc
                 k = int(ended.sum())
