@@ -20,9 +20,9 @@ from colson.algos import ALGOS
 from colson.algos.awac import AWACConfig
 from colson.algos.awr import AWRConfig
 from colson.algos.bc import BCConfig
-from colson.algos.qvpo import QVPOConfig
 from colson.algos.dipo import DIPOConfig
 from colson.algos.qsm import QSMConfig
+from colson.algos.qvpo import QVPOConfig
 from colson.sim.state import SPLIT_SIZE, SimParams
 
 
