@@ -252,19 +252,14 @@ class _Signals:
 # The loop
 
 
+BASELINES = {"dipo": DIPO, "qvpo": QVPO, "awac": AWAC, "awr": AWR, "bc": BC}
+"""Baseline learner classes by algo; each takes the shared `qsm` section and its own section of the same name."""
+
+
 def make_learner(cfg: TrainConfig, spec: ObsSpec) -> Learner:
-    """The learner of `cfg.algo` (QSM for qsm and qsm-a, DIPO, AWAC, AWR, BC, QVPO), freshly initialised from
-    `cfg.seed`."""
-    if cfg.algo == "bc":
-        return BC(cfg.qsm, cfg.bc, spec, seed=cfg.seed)
-    if cfg.algo == "awr":
-        return AWR(cfg.qsm, cfg.awr, spec, seed=cfg.seed)
-    if cfg.algo == "qvpo":
-        return QVPO(cfg.qsm, cfg.qvpo, spec, seed=cfg.seed)
-    if cfg.algo == "dipo":
-        return DIPO(cfg.qsm, cfg.dipo, spec, seed=cfg.seed)
-    if cfg.algo == "awac":
-        return AWAC(cfg.qsm, cfg.awac, spec, seed=cfg.seed)
+    """The learner of `cfg.algo` (QSM for qsm and qsm-a, else `BASELINES`), freshly initialised from `cfg.seed`."""
+    if cfg.algo in BASELINES:
+        return BASELINES[cfg.algo](cfg.qsm, getattr(cfg, cfg.algo), spec, seed=cfg.seed)
     return QSM(cfg.qsm, spec, seed=cfg.seed)
 
 
@@ -324,7 +319,7 @@ def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rn
 
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
           extend_to: int | None = None) -> Path:
-    """Train the learner of cfg.algo (QSM, QSM-A, DIPO, AWAC, AWR, BC, QVPO) and keep the best actor by val success.
+    """Train the learner of cfg.algo (QSM, QSM-A or a baseline) and keep the best actor by val success.
 
     Args:
         cfg: the run's configuration (written to out_dir/config.yaml; on resume it must equal that file).
