@@ -28,9 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-from colson.algos.common import (Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer,
+from colson.algos.common import (Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer, fit_critics,
                                  polyak, regress_critics)
 from colson.algos.qsm import QSMConfig
 from colson.nets.critic import TwinCritic
@@ -88,11 +87,7 @@ class AWAC(GaussianLearner):
             target_q = r + self.discount * m * torch.minimum(q1_targ, q2_targ)  # (B,)
 
         # Eq. (3).
-        q1, q2 = self.critic(s.robot, s.humans, s.mask, a)
-        critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
+        critic_loss, q1 = fit_critics(self.critic, self.critic_opt, s, a, target_q)
 
         # Eqs. (4)-(6).
         metrics = self.actor_update(s, a)
@@ -100,7 +95,7 @@ class AWAC(GaussianLearner):
         # Eq. (7).
         polyak(self.critic_targ, self.critic, cfg.tau)
         self.num_updates += 1
-        metrics.update(critic_loss=float(critic_loss.detach()), q1=float(q1.detach().mean()),
+        metrics.update(critic_loss=float(critic_loss), q1=float(q1.mean()),
                        target_q=float(target_q.mean()))
         return metrics
 

@@ -266,19 +266,33 @@ def make_batch(rows: dict[str, np.ndarray], device: str | torch.device = "cpu") 
 # Targets
 
 
+def fit_critics(critic, optimiser, s: ObsTensors, a: torch.Tensor, target: torch.Tensor,
+                grad_clip: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """One optimiser step of twin critics onto fixed targets y (B,): mean (Q_1 - y)^2 + mean (Q_2 - y)^2, with an
+    optional global grad-norm clip. The learners build y themselves (their Eq. 2); this is the regression.
+
+    Returns:
+        (loss, Q_1(s, a) (B,)), both detached.
+    """
+    q1, q2 = critic(s.robot, s.humans, s.mask, a)
+    loss = torch.nn.functional.mse_loss(q1, target) + torch.nn.functional.mse_loss(q2, target)
+    optimiser.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(critic.parameters(), grad_clip)
+    optimiser.step()
+    return loss.detach(), q1.detach()
+
+
 def regress_critics(critic, critic_targ, optimiser, batch: Batch, returns: torch.Tensor) -> float:
     """One step of both critics onto Monte Carlo returns of demonstrations, targets synced (critic warm start).
 
     The imitation phase CrowdNav runs on its 2000 ORCA episodes before RL, applied to the critics: it gives
     the bootstrap values that already know how far the goal is, instead of ~0 everywhere.
     """
-    q1, q2 = critic(batch.obs.robot, batch.obs.humans, batch.obs.mask, batch.action)
-    loss = torch.nn.functional.mse_loss(q1, returns) + torch.nn.functional.mse_loss(q2, returns)
-    optimiser.zero_grad(set_to_none=True)
-    loss.backward()
-    optimiser.step()
+    loss, _ = fit_critics(critic, optimiser, batch.obs, batch.action, returns)
     critic_targ.load_state_dict(critic.state_dict())
-    return float(loss.detach())
+    return float(loss)
 
 
 class LearnerBase:

@@ -35,9 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer,
+from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer, fit_critics,
                                  make_batch, polyak, regress_critics)
 from colson.algos.qsm import QSMConfig
 from colson.nets.critic import TwinCritic
@@ -146,12 +145,7 @@ class DIPO(LearnerBase):
             target_q = r + self.discount * m * torch.minimum(q1_targ, q2_targ)  # (B,)
 
         # Eq. (3).
-        q1, q2 = self.critic(s.robot, s.humans, s.mask, a)
-        critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self._clip(self.critic)
-        self.critic_opt.step()
+        critic_loss, q1 = fit_critics(self.critic, self.critic_opt, s, a, target_q, self.dipo.grad_clip)
 
         # Eq. (4): action gradient on an independent memory batch, written back.
         idx = replay.sample_indices(cfg.batch_size, rng)
@@ -167,7 +161,7 @@ class DIPO(LearnerBase):
         polyak(self.critic_targ, self.critic, cfg.tau)
         polyak(self.actor_targ, self.actor, self.dipo.actor_target_tau)
         self.num_updates += 1
-        metrics.update(critic_loss=float(critic_loss.detach()), q1=float(q1.detach().mean()),
+        metrics.update(critic_loss=float(critic_loss), q1=float(q1.mean()),
                        target_q=float(target_q.mean()), action_q_gain=q_gain)
         return metrics
 
@@ -210,7 +204,8 @@ class DIPO(LearnerBase):
         bc_loss = (self.actor.eps_net(a_k, k, cond) - eps).pow(2).mean()
         self.actor_opt.zero_grad(set_to_none=True)
         bc_loss.backward()
-        self._clip(self.actor)
+        if self.dipo.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.dipo.grad_clip)
         self.actor_opt.step()
         return {"score_loss": float(bc_loss.detach())}
 
@@ -223,7 +218,3 @@ class DIPO(LearnerBase):
     def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
         """One critic regression step onto demonstration returns, as QSM's."""
         return regress_critics(self.critic, self.critic_targ, self.critic_opt, batch, returns)
-
-    def _clip(self, module: torch.nn.Module) -> None:
-        if self.dipo.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(module.parameters(), self.dipo.grad_clip)

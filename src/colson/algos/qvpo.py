@@ -36,9 +36,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-from colson.algos.common import Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer, polyak, regress_critics
+from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer, fit_critics, polyak,
+                                 regress_critics)
 from colson.algos.qsm import QSMConfig
 from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
@@ -182,12 +182,7 @@ class QVPO(LearnerBase):
             target_q = r + self.discount * m * q_next.max(dim=1).values  # (B,)
 
         # Eq. (3).
-        q1, q2 = self.critic(s.robot, s.humans, s.mask, a)
-        critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self._clip(self.critic)
-        self.critic_opt.step()
+        critic_loss, q1 = fit_critics(self.critic, self.critic_opt, s, a, target_q, self.qvpo.grad_clip)
 
         # Eqs. (4)-(6) on a fresh batch of states.
         states = replay.sample(cfg.batch_size, rng).obs
@@ -197,7 +192,7 @@ class QVPO(LearnerBase):
         polyak(self.critic_targ, self.critic, cfg.tau)
         polyak(self.actor_targ, self.actor, qvpo.actor_target_tau)
         self.num_updates += 1
-        metrics.update(critic_loss=float(critic_loss.detach()), q1=float(q1.detach().mean()),
+        metrics.update(critic_loss=float(critic_loss), q1=float(q1.mean()),
                        target_q=float(target_q.mean()), entropy_weight=self.entropy_weight)
         return metrics
 
@@ -226,7 +221,8 @@ class QVPO(LearnerBase):
         loss = (weights[:, None] * (self.actor.eps_net(x_k, k, cond) - eps).square()).mean()
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
-        self._clip(self.actor)
+        if self.qvpo.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.qvpo.grad_clip)
         self.actor_opt.step()
         return {"score_loss": float(loss.detach())}
 
@@ -239,10 +235,6 @@ class QVPO(LearnerBase):
     def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
         """One critic regression step onto demonstration returns, as QSM's."""
         return regress_critics(self.critic, self.critic_targ, self.critic_opt, batch, returns)
-
-    def _clip(self, module: torch.nn.Module) -> None:
-        if self.qvpo.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(module.parameters(), self.qvpo.grad_clip)
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "entropy_weight": float(self.entropy_weight)}
