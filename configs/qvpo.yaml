@@ -80,6 +80,7 @@ dipo:
   grad_clip: 2.0
   actor_target_tau: 0.005
   eval_noise_scale: 0.0
+  action_optimizer: adam
   accumulate: true
 awac:
   actor:
@@ -136,10 +137,39 @@ qvpo:
   actor_lr: 0.0001
   grad_clip: 2.0
   actor_target_tau: 0.005
+qvwr:
+  actor:
+    hidden:
+    - 256
+    - 256
+    tanh_mean: false
+    fixed_std: 0.4
+  samples: 4
+  temperature: 0.3
+  beta: 1.0
+  max_weight: 20.0
+  actor_lr: 0.0001
+  grad_clip: 50.0
+  target_sync_every: 50
+cawr:
+  actor:
+    hidden:
+    - 256
+    - 256
+    - 256
+    - 256
+    tanh_mean: true
+    fixed_std: 0.0
+  baseline_samples: 4
+  beta: 1.0
+  max_weight: 20.0
+  actor_lr: 0.0003
+  weight_decay: 0.0001
 num_episodes: 100000
 prefill_episodes: 2000
 critic_warm_start_updates: 0
 num_envs: 128
+bootstrap_timeouts: true
 updates_per_episode: 1.0
 replay_capacity: 1000000
 torch_threads: 1

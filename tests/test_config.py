@@ -2,6 +2,8 @@ from pathlib import Path
 
 import pytest
 
+from colson.algos import ALGOS
+
 from colson.algos.qsm import QSMConfig
 from colson.config import (ConfigError, TrainConfig, from_yaml, load_train_config, preset, replace, to_yaml,
                            with_overrides)
@@ -44,7 +46,7 @@ def test_partial_yaml_takes_defaults_and_lists_become_tuples():
     assert cfg.sim == SimParams()
 
 
-@pytest.mark.parametrize("algo", ["qsm", "qsm-a", "dipo", "awac", "awr", "bc", "qvpo"])
+@pytest.mark.parametrize("algo", ALGOS)
 def test_shipped_yaml_matches_the_preset(algo):
     assert from_yaml(CONFIGS / f"{algo}.yaml", TrainConfig) == preset(algo)
     assert load_train_config(algo) == preset(algo)

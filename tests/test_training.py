@@ -167,14 +167,17 @@ def test_env_snapshots_from_before_per_pedestrian_speeds_restore_at_v_pref():
     assert np.all(fresh.state.human_speed == TINY.sim.human_v_pref)
 
 
-@pytest.mark.parametrize("algo", ["dipo", "awac", "awr", "bc", "qvpo"])
+@pytest.mark.parametrize("algo", list(training.BASELINES))
 def test_baselines_train_in_the_same_loop_resume_exactly_and_ship_their_policy(tmp_path, algo):
     small = GaussianConfig(hidden=(32, 32))
     cfg = dataclasses.replace(TINY, algo=algo, checkpoint_every_episodes=10,
                               critic_warm_start_updates=0 if algo == "bc" else 4,
                               awac=dataclasses.replace(TINY.awac, actor=small),
                               awr=dataclasses.replace(TINY.awr, refresh_every=7, window=300),
-                              bc=dataclasses.replace(TINY.bc, actor=small))
+                              bc=dataclasses.replace(TINY.bc, actor=small),
+                              qvwr=dataclasses.replace(TINY.qvwr, actor=dataclasses.replace(small, tanh_mean=False,
+                                                                                            fixed_std=0.4)),
+                              cawr=dataclasses.replace(TINY.cawr, actor=small))
     training.train(dataclasses.replace(cfg, num_episodes=20), tmp_path / "short", progress=False)
     best = training.train(training.load_run_config(tmp_path / "short"), tmp_path / "short", resume=True,
                           progress=False, extend_to=cfg.num_episodes)

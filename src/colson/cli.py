@@ -160,7 +160,7 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
 @click.option("--progress/--no-progress", default=True)
 def train_cmd(algo, config_path, seed, episodes, out, resume_dir, progress):
     """Train a policy: Q-score matching (qsm), annealed QSM (qsm-a), or a baseline: DIPO (dipo), AWAC (awac),
-    AWR (awr), BC (bc), QVPO (qvpo)."""
+    AWR (awr), BC (bc), QVPO (qvpo), QVWR (qvwr), CAWR (cawr, provisional)."""
     from colson import api
 
     try:

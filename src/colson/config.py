@@ -20,9 +20,11 @@ from colson.algos import ALGOS
 from colson.algos.awac import AWACConfig
 from colson.algos.awr import AWRConfig
 from colson.algos.bc import BCConfig
+from colson.algos.cawr import CAWRConfig
 from colson.algos.dipo import DIPOConfig
 from colson.algos.qsm import QSMConfig
 from colson.algos.qvpo import QVPOConfig
+from colson.algos.qvwr import QVWRConfig
 from colson.sim.state import SPLIT_SIZE, SimParams
 
 
@@ -192,7 +194,7 @@ class TrainConfig:
 
     algo: str = "qsm-a"
     """qsm (fixed alpha) or qsm-a (alpha annealed linearly; for these two a label, the alpha fields decide), or
-    the baselines dipo, awac, awr, bc and qvpo."""
+    the baselines dipo, awac, awr, bc, qvpo, qvwr and cawr."""
     seed: int = 0
     """Seeds networks, sampling, minibatches and the training case range."""
     sim: SimParams = field(default_factory=SimParams)
@@ -209,6 +211,10 @@ class TrainConfig:
     """BC's own fields and Gaussian policy (used only with algo bc)."""
     qvpo: QVPOConfig = field(default_factory=QVPOConfig)
     """QVPO's own fields (used only with algo qvpo)."""
+    qvwr: QVWRConfig = field(default_factory=QVWRConfig)
+    """QVWR's (QWR's) own fields and Gaussian policy (used only with algo qvwr)."""
+    cawr: CAWRConfig = field(default_factory=CAWRConfig)
+    """CAWR's own fields and Gaussian policy (used only with algo cawr)."""
     num_episodes: int = 100_000
     """Online training episodes (paper: 100,000), counted after the pre-fill."""
     prefill_episodes: int = 2000

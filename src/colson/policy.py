@@ -4,7 +4,7 @@
 any other argument is a path to a `.safetensors` checkpoint (an actor file such as a run's best.safetensors, or
 a full training checkpoint such as last.safetensors). The checkpoint's training config decides the class:
 `DiffusionPolicy` (qsm, qsm-a, dipo), `BestOfNPolicy` (qvpo: a diffusion policy that acts by its critics) or
-`GaussianPolicy` (awac, awr, bc).
+`GaussianPolicy` (awac, awr, bc, qvwr, cawr).
 
 Guidance terms are (cost_fn, weight) pairs; cost_fn(x0_hat, k) gets x0_hat (B, 2) in action units, so the
 velocity it stands for is `policy.v_pref * x0_hat` (m/s), and returns a (B,) cost that the sampler lowers.
@@ -168,7 +168,7 @@ class DiffusionPolicy(_TrainedPolicy):
 
 
 class GaussianPolicy(_TrainedPolicy):
-    """A trained Gaussian actor (AWAC, AWR, BC): acts with its mean, clipped to the action box as in validation,
+    """A trained Gaussian actor (AWAC, AWR, BC, QVWR, CAWR): acts with its mean, clipped to the action box as in validation,
     deterministically; no guidance."""
 
     def __init__(self, actor: GaussianActor, config: TrainConfig, name: str = "gaussian", num_threads: int | None = 1):

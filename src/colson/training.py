@@ -6,8 +6,8 @@
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
 
 The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline, `colson.algos.dipo.DIPO`,
-`colson.algos.awac.AWAC`, `colson.algos.awr.AWR`, `colson.algos.bc.BC`, `colson.algos.qvpo.QVPO`) supplies the
-loop interface (`colson.algos.common.LearnerBase`): act, train_step(replay, rng), set_progress(episodes), its
+`colson.algos.awac.AWAC`, `colson.algos.awr.AWR`, `colson.algos.bc.BC`, `colson.algos.qvpo.QVPO`,
+`colson.algos.qvwr.QVWR`, `colson.algos.cawr.CAWR`) supplies the loop interface (`colson.algos.common.LearnerBase`): act, train_step(replay, rng), set_progress(episodes), its
 extra replay columns, the warm-start steps and its state. An OFFLINE learner (BC) plays the online episodes
 without storing them: it learns from the pre-fill only, and its episodes are its learning curve.
 
@@ -46,15 +46,17 @@ from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, make
 from colson.algos.awac import AWAC
 from colson.algos.awr import AWR
 from colson.algos.bc import BC
+from colson.algos.cawr import CAWR
 from colson.algos.dipo import DIPO
 from colson.algos.qsm import QSM
 from colson.algos.qvpo import QVPO
+from colson.algos.qvwr import QVWR
 from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
 from colson.io import atomic_write_text, folder_lock
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
 
-Learner = QSM | DIPO | AWAC | AWR | BC | QVPO
+Learner = QSM | DIPO | AWAC | AWR | BC | QVPO | QVWR | CAWR
 
 CSV_FIELDS = ("episodes", "env_steps", "updates", "wall_s", "episodes_per_s", "alpha", "success_rate",
               "collision_rate", "timeout_rate", "episode_steps", "critic_loss", "score_loss", "q1", "target_q",
@@ -252,7 +254,7 @@ class _Signals:
 # The loop
 
 
-BASELINES = {"dipo": DIPO, "qvpo": QVPO, "awac": AWAC, "awr": AWR, "bc": BC}
+BASELINES = {"dipo": DIPO, "qvpo": QVPO, "awac": AWAC, "awr": AWR, "bc": BC, "qvwr": QVWR, "cawr": CAWR}
 """Baseline learner classes by algo; each takes the shared `qsm` section and its own section of the same name."""
 
 

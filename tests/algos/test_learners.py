@@ -9,10 +9,12 @@ import torch
 from colson.algos.awac import AWAC, AWACConfig
 from colson.algos.awr import AWR, AWRConfig
 from colson.algos.bc import BC, BCConfig
+from colson.algos.cawr import CAWR, CAWRConfig
 from colson.algos.common import ObsSpec, ReplayBuffer, transition_columns
 from colson.algos.dipo import DIPO, DIPOConfig
 from colson.algos.qsm import QSM
 from colson.algos.qvpo import QVPO, QVPOConfig
+from colson.algos.qvwr import QVWR, QVWRConfig
 from colson.nets.gaussian import GaussianConfig
 from tests.algos.test_qsm import TINY, _batch, _obs
 
@@ -27,6 +29,10 @@ LEARNERS = {
     "qvpo": lambda cfg, seed: QVPO(cfg, QVPOConfig(train_samples=4, eval_samples=3, entropy_samples=2), ObsSpec(),
                                    seed=seed),
     "bc": lambda cfg, seed: BC(cfg, BCConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
+    "qvwr": lambda cfg, seed: QVWR(cfg, QVWRConfig(actor=GaussianConfig(hidden=(32, 32), tanh_mean=False,
+                                                                      fixed_std=0.4), target_sync_every=5),
+                                   ObsSpec(), seed=seed),
+    "cawr": lambda cfg, seed: CAWR(cfg, CAWRConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
 }
 WITH_CRITIC = [name for name in LEARNERS if name != "bc"]
 
