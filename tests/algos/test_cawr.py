@@ -31,13 +31,17 @@ def test_weights_pull_the_mean_toward_the_better_replay_actions():
     assert dist["cawr"] < 0.6 * dist["bc"], dist
 
 
-def test_weights_are_clipped_and_the_baseline_centres_them():
-    """With every replay action at a* (the Q maximum) all advantages are >= 0 against the policy's draws."""
+def test_advantage_is_against_the_policy_draws_and_weights_are_clipped():
+    """Policy mean at a* (the Q maximum): the replay action a* beats the draws around it, a far one loses."""
     a_star = torch.tensor([0.2, 0.1])
     cawr = CAWR(TINY, replace(SMALL, max_weight=3.0), ObsSpec(), seed=0)
     cawr.critic = _KnownTwin(a_star)
-    m = cawr.actor_update(_obs(64), a_star.expand(64, 2))
-    assert m["max_weight"] <= 3.0 and m["advantage_std"] >= 0
+    obs, mean = _obs(64), a_star.expand(64, 2)
+    assert torch.all(cawr.advantage(obs, a_star.expand(64, 2), mean) > 0)
+    assert torch.all(cawr.advantage(obs, torch.tensor([-0.9, 0.9]).expand(64, 2), mean) < 0)
+    actions = torch.rand(64, 2, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    m = cawr.actor_update(obs, actions)
+    assert m["max_weight"] <= 3.0 and m["advantage_std"] > 0
 
 
 @pytest.mark.parametrize("field,value", [("beta", 0.0), ("max_weight", -1.0), ("baseline_samples", 0),

@@ -74,16 +74,21 @@ class CAWR(AWAC):
     def _min_q(self, c1: torch.Tensor, c2: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return torch.minimum(self.critic.q1.q_from_embedding(c1, action), self.critic.q2.q_from_embedding(c2, action))
 
+    @torch.no_grad()
+    def advantage(self, s: ObsTensors, a: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+        """Eq. (4): (B,) advantages of replay actions `a` (B, A) over K draws around the policy means `mean`."""
+        k = self.cawr.baseline_samples
+        c1 = self.critic.q1.encode(s.robot, s.humans, s.mask)
+        c2 = self.critic.q2.encode(s.robot, s.humans, s.mask)
+        draws = self.actor.sample(mean.repeat_interleave(k, dim=0), self.generator)  # (B K, A)
+        baseline = self._min_q(c1.repeat_interleave(k, dim=0), c2.repeat_interleave(k, dim=0), draws)
+        return self._min_q(c1, c2, a) - baseline.reshape(-1, k).mean(dim=1)
+
     def actor_update(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
         """Eqs. (4)-(6) on states `s` and replay actions `a` (B, A), using `self.critic` as it stands."""
-        k = self.cawr.baseline_samples
         mean = self.actor.mean(s.robot, s.humans, s.mask)  # (B, A)
         with torch.no_grad():
-            c1 = self.critic.q1.encode(s.robot, s.humans, s.mask)
-            c2 = self.critic.q2.encode(s.robot, s.humans, s.mask)
-            draws = self.actor.sample(mean.repeat_interleave(k, dim=0), self.generator)  # (B K, A)
-            baseline = self._min_q(c1.repeat_interleave(k, dim=0), c2.repeat_interleave(k, dim=0), draws)
-            adv = self._min_q(c1, c2, a) - baseline.reshape(-1, k).mean(dim=1)  # (B,), Eq. (4)
+            adv = self.advantage(s, a, mean)  # (B,), Eq. (4)
             adv_n = (adv - adv.mean()) / (adv.std() + 1e-5)
             weights = torch.clamp(torch.exp(adv_n / self.cawr.beta), max=self.cawr.max_weight)  # Eq. (5)
         actor_loss = -(weights * self.actor.log_prob(mean, a)).mean()  # Eq. (6)
