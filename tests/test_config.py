@@ -3,7 +3,6 @@ from pathlib import Path
 import pytest
 
 from colson.algos import ALGOS
-
 from colson.algos.qsm import QSMConfig
 from colson.config import (ConfigError, TrainConfig, from_yaml, load_train_config, preset, replace, to_yaml,
                            with_overrides)

@@ -168,8 +168,8 @@ class DiffusionPolicy(_TrainedPolicy):
 
 
 class GaussianPolicy(_TrainedPolicy):
-    """A trained Gaussian actor (AWAC, AWR, BC, QVWR, CAWR): acts with its mean, clipped to the action box as in validation,
-    deterministically; no guidance."""
+    """A trained Gaussian actor (AWAC, AWR, BC, QVWR, CAWR): acts with its mean, clipped to the action box as in
+    validation, deterministically; no guidance."""
 
     def __init__(self, actor: GaussianActor, config: TrainConfig, name: str = "gaussian", num_threads: int | None = 1):
         super().__init__(actor, config, name, num_threads)

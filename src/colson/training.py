@@ -5,11 +5,11 @@
               -> for every finished episode, `updates_per_episode` learner steps on uniform minibatches
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
 
-The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline, `colson.algos.dipo.DIPO`,
-`colson.algos.awac.AWAC`, `colson.algos.awr.AWR`, `colson.algos.bc.BC`, `colson.algos.qvpo.QVPO`,
-`colson.algos.qvwr.QVWR`, `colson.algos.cawr.CAWR`) supplies the loop interface (`colson.algos.common.LearnerBase`): act, train_step(replay, rng), set_progress(episodes), its
-extra replay columns, the warm-start steps and its state. An OFFLINE learner (BC) plays the online episodes
-without storing them: it learns from the pre-fill only, and its episodes are its learning curve.
+The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline of `BASELINES`, e.g. `colson.algos.dipo.DIPO`
+or `colson.algos.qvwr.QVWR`) supplies the loop interface (`colson.algos.common.LearnerBase`): act,
+train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its
+state. An OFFLINE learner (BC) plays the online episodes without storing them: it learns from the pre-fill
+only, and its episodes are its learning curve.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
 success and collision, timeouts bootstrap (unless `bootstrap_timeouts` is off: then they are stored as terminal).

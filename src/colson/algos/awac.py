@@ -102,14 +102,7 @@ class AWAC(GaussianLearner):
     def actor_update(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
         """Eqs. (4)-(6) on states `s` and replay actions `a` (B, A), using `self.critic` as it stands."""
         mean = self.actor.mean(s.robot, s.humans, s.mask)  # (B, A)
-        with torch.no_grad():
-            a_pi = self.actor.sample(mean, self.generator)
-            c1 = self.critic.q1.encode(s.robot, s.humans, s.mask)
-            c2 = self.critic.q2.encode(s.robot, s.humans, s.mask)
-            q = [torch.minimum(self.critic.q1.q_from_embedding(c1, x), self.critic.q2.q_from_embedding(c2, x))
-                 for x in (a, a_pi)]
-            adv = q[0] - q[1]  # (B,), Eq. (4)
-            weights = adv.shape[0] * torch.softmax(adv / self.awac.beta, dim=0)  # (B,), mean 1, Eq. (5)
+        weights, adv = self.weights(s, a, mean)
         actor_loss = -(weights * self.actor.log_prob(mean, a)).mean()  # Eq. (6)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
@@ -117,13 +110,18 @@ class AWAC(GaussianLearner):
         return {"score_loss": float(actor_loss.detach()), "advantage_std": float(adv.std()),
                 "max_weight": float(weights.max())}
 
-    def actor_warm_start(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
-        """One maximum-likelihood step on demonstrations (behaviour cloning)."""
-        loss = -self.actor.log_prob(self.actor.mean(s.robot, s.humans, s.mask), a).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.actor_opt.step()
-        return {"score_loss": float(loss.detach())}
+    @torch.no_grad()
+    def weights(self, s: ObsTensors, a: torch.Tensor, mean: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eqs. (4)-(5): (B,) weights and (B,) advantages of replay actions `a` at policy means `mean`."""
+        a_pi = self.actor.sample(mean, self.generator)
+        c1 = self.critic.q1.encode(s.robot, s.humans, s.mask)
+        c2 = self.critic.q2.encode(s.robot, s.humans, s.mask)
+        adv = self._min_q(c1, c2, a) - self._min_q(c1, c2, a_pi)  # (B,), Eq. (4)
+        return adv.shape[0] * torch.softmax(adv / self.awac.beta, dim=0), adv  # mean 1, Eq. (5)
+
+    def _min_q(self, c1: torch.Tensor, c2: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """min_i Q_i(s, a) from the critics' encodings c1, c2 of s."""
+        return torch.minimum(self.critic.q1.q_from_embedding(c1, action), self.critic.q2.q_from_embedding(c2, action))
 
     def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
         """One critic regression step onto demonstration returns, as QSM's."""

@@ -17,7 +17,8 @@ critics with Polyak targets. One `train_step` on a replay batch (s, a, r, s', m)
     (6) L_pi = -mean_B w log pi(a | s)                                                the replay action a
     (7) Q'_i <- (1 - tau) Q'_i + tau Q_i
 
-Steps (1)-(3) and (7) are AWAC's `train_step`; CAWR replaces AWAC's softmax weights, Eqs. (4)-(6). Acting
+Steps (1)-(3), (6) and (7) are AWAC's code; CAWR replaces AWAC's softmax weights, Eqs. (4)-(5)
+(`CAWR.weights`). Acting
 samples pi (clipped); validation and evaluation take the tanh mean.
 """
 
@@ -64,15 +65,12 @@ class CAWRConfig:
 
 
 class CAWR(AWAC):
-    """CAWR learner: AWAC's networks and critic step with the weights of Eqs. (4)-(6)."""
+    """CAWR learner: AWAC's networks and steps with the weights of Eqs. (4)-(5)."""
 
     def __init__(self, cfg: QSMConfig, cawr: CAWRConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         super().__init__(cfg, AWACConfig(actor=cawr.actor, actor_lr=cawr.actor_lr, weight_decay=cawr.weight_decay),
                          obs_spec, seed, device)
         self.cawr = cawr
-
-    def _min_q(self, c1: torch.Tensor, c2: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return torch.minimum(self.critic.q1.q_from_embedding(c1, action), self.critic.q2.q_from_embedding(c2, action))
 
     @torch.no_grad()
     def advantage(self, s: ObsTensors, a: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
@@ -84,16 +82,9 @@ class CAWR(AWAC):
         baseline = self._min_q(c1.repeat_interleave(k, dim=0), c2.repeat_interleave(k, dim=0), draws)
         return self._min_q(c1, c2, a) - baseline.reshape(-1, k).mean(dim=1)
 
-    def actor_update(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
-        """Eqs. (4)-(6) on states `s` and replay actions `a` (B, A), using `self.critic` as it stands."""
-        mean = self.actor.mean(s.robot, s.humans, s.mask)  # (B, A)
-        with torch.no_grad():
-            adv = self.advantage(s, a, mean)  # (B,), Eq. (4)
-            adv_n = (adv - adv.mean()) / (adv.std() + 1e-5)
-            weights = torch.clamp(torch.exp(adv_n / self.cawr.beta), max=self.cawr.max_weight)  # Eq. (5)
-        actor_loss = -(weights * self.actor.log_prob(mean, a)).mean()  # Eq. (6)
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_opt.step()
-        return {"score_loss": float(actor_loss.detach()), "advantage_std": float(adv.std()),
-                "max_weight": float(weights.max())}
+    @torch.no_grad()
+    def weights(self, s: ObsTensors, a: torch.Tensor, mean: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eqs. (4)-(5), in place of AWAC's; `AWAC.actor_update` takes the step (6)."""
+        adv = self.advantage(s, a, mean)  # (B,), Eq. (4)
+        adv_n = (adv - adv.mean()) / (adv.std() + 1e-5)
+        return torch.clamp(torch.exp(adv_n / self.cawr.beta), max=self.cawr.max_weight), adv  # Eq. (5)

@@ -376,6 +376,14 @@ class GaussianLearner(LearnerBase):
             a = mean.clamp(-1.0, 1.0) if deterministic else self.actor.sample(mean, gen)
         return a.numpy().astype(np.float32, copy=False)
 
+    def actor_warm_start(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
+        """One maximum-likelihood step on demonstrations (behaviour cloning), with the learner's `actor_opt`."""
+        loss = -self.actor.log_prob(self.actor.mean(s.robot, s.humans, s.mask), a).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return {"score_loss": float(loss.detach())}
+
 
 @torch.no_grad()
 def polyak(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None:

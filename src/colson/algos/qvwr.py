@@ -195,14 +195,6 @@ class QVWR(GaussianLearner):
         self.actor_opt.step()
         return {"score_loss": float(actor_loss.detach()), "max_weight": float(weights.max())}
 
-    def actor_warm_start(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
-        """One maximum-likelihood step on demonstrations (behaviour cloning)."""
-        loss = -self.actor.log_prob(self.actor.mean(s.robot, s.humans, s.mask), a).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.actor_opt.step()
-        return {"score_loss": float(loss.detach())}
-
     def critic_warm_start(self, batch: Batch, returns: torch.Tensor) -> float:
         """One regression step of Q onto the demonstrations' Monte Carlo returns; the target follows."""
         s = batch.obs
