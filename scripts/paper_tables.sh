@@ -12,7 +12,10 @@ mkdir -p "$out"
 wall=${WALL_WEIGHT:-1}
 companion=${COMPANION_WEIGHT:-1}
 tables=${TABLES:-all}
-label() { case "$1" in qsm-a) echo "QSM-A";; qsm) echo "QSM";; *) echo "$1";; esac; }
+# the shipped QSM-A is trained with 6 updates per episode (configs/qsm-a-cpu-utd6.yaml), so its rows are apart
+# from the 2-update seeds' "QSM-A" rows; file stems as scripts/seed_tables.sh makes them from the label
+label() { case "$1" in qsm-a) echo "QSM-A (UTD 6)";; qsm) echo "QSM";; *) echo "$1";; esac; }
+stem() { echo "$1" | tr 'A-Z' 'a-z' | tr -cs 'a-z0-9\n' '-' | sed 's/-$//'; }
 train_seed() { python3 -c "import sys; from colson.policy import load_policy; print(load_policy(sys.argv[1]).config.seed)" "$1"; }
 for p in $policies; do
   [ "$tables" = guidance ] && break
@@ -24,7 +27,8 @@ for p in $policies; do
         [ "$model" = sf ] && [ "$n" != 5 ] && continue   # the figure is drawn for ORCA pedestrians
         # labelled with the policy's own training seed; scripts/seed_tables.sh adds further seeds
         colson eval --policy "$p" --method "$m" --human-model "$model" --"$vis" --humans "$n" \
-          --episodes 500 --workers "${WORKERS:-1}" --no-progress --json "$out/$p-seed$s-$model-$vis-n$n.json" > /dev/null
+          --episodes 500 --workers "${WORKERS:-1}" --no-progress --json "$out/$(stem "$m")-seed$s-$model-$vis-n$n.json" \
+          > /dev/null
       done
     done
   done

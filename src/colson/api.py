@@ -45,7 +45,7 @@ class EvalSpec:
     guidance: tuple[str, ...] = ()
     """Guidance terms NAME[:WEIGHT], e.g. wall:1.0 companion:0.5 (diffusion policies only)."""
     workers: int = 1
-    """Worker processes; results equal one worker's."""
+    """Worker processes; outcomes equal one worker's (continuous metrics to float32 rounding)."""
     batch_size: int = 256
     """Cases stepped together per worker."""
     torch_threads: int = 1
