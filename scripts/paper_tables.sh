@@ -27,8 +27,8 @@ for p in $policies; do
         [ "$model" = sf ] && [ "$n" != 5 ] && continue   # the figure is drawn for ORCA pedestrians
         # labelled with the policy's own training seed; scripts/seed_tables.sh adds further seeds
         colson eval --policy "$p" --method "$m" --human-model "$model" --"$vis" --humans "$n" \
-          --episodes 500 --workers "${WORKERS:-1}" --no-progress --json "$out/$(stem "$m")-seed$s-$model-$vis-n$n.json" \
-          > /dev/null
+          --episodes 500 --workers "${WORKERS:-1}" --no-progress \
+          --json "$out/$(stem "$m")-seed$s-$model-$vis-n$n.json" > /dev/null
       done
     done
   done

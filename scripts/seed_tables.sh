@@ -5,7 +5,8 @@
 #   e.g. bash scripts/seed_tables.sh runs/qsm-a-seed1/best.safetensors QSM-A 1
 set -euo pipefail
 policy=$1 method=$2 seed=$3 out=${4:-docs/results}
-stem=$(echo "$method" | tr 'A-Z' 'a-z' | tr -cs 'a-z0-9\n' '-' | sed 's/-$//')-seed$seed  # "QSM-A (UTD 6)" -> qsm-a-utd-6
+# file stem from the label: "QSM-A (UTD 6)" -> qsm-a-utd-6-seedS
+stem=$(echo "$method" | tr 'A-Z' 'a-z' | tr -cs 'a-z0-9\n' '-' | sed 's/-$//')-seed$seed
 mkdir -p "$out"
 humans=${HUMANS:-5}  # HUMANS="5 10 15 20" adds the success-vs-pedestrians cells (ORCA pedestrians)
 for model in orca sf; do
