@@ -132,7 +132,7 @@ class SimParams:
     """Radius (m) of the circle-crossing circle; the robot goes from (0, -r) to (0, r)."""
     square_width: float = 20.0
     """Side (m) of the square-crossing square (RGL's value)."""
-    corridor_width: float = 3.75
+    corridor_width: float = 3.25
     """Corridor scenario: distance (m) between the inner wall faces (chosen by scripts/corridor_width.sh)."""
     corridor_length: float = 12.0
     """Corridor scenario: length (m) of the walls, centred on the robot's route."""
