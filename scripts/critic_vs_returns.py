@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from colson import checkpoint as ckpt
-from colson.algos.common import make_batch, returns_to_go
+from colson.algos.common import ObsSpec, make_batch, returns_to_go
 from colson.config import TrainConfig, from_dict
 from colson.nets.critic import TwinCritic
 
@@ -34,7 +34,8 @@ def main() -> None:
     cfg = from_dict(meta["config"], TrainConfig)
     if "critic" not in state.get("algo", {}):
         raise SystemExit(f"{args.run}/last.safetensors holds no twin critics ({cfg.algo})")
-    critic = TwinCritic(cfg.qsm.critic, cfg.qsm.gnn, 5, 4, 2)
+    spec = ObsSpec.from_sim(cfg.sim)
+    critic = TwinCritic(cfg.qsm.critic, cfg.qsm.gnn, spec.robot_dim, spec.human_dim, spec.action_dim)
     ckpt.load_module(critic, state["algo"]["critic"], "critic", args.run)
 
     z = np.load(args.run / "last.replay.npz")

@@ -13,25 +13,14 @@ wall=${WALL_WEIGHT:-1}
 companion=${COMPANION_WEIGHT:-1}
 tables=${TABLES:-all}
 # the shipped QSM-A is trained with 6 updates per episode (configs/qsm-a-cpu-utd6.yaml), so its rows are apart
-# from the 2-update seeds' "QSM-A" rows; file stems as scripts/seed_tables.sh makes them from the label
+# from the 2-update seeds' "QSM-A" rows
 label() { case "$1" in qsm-a) echo "QSM-A (UTD 6)";; qsm) echo "QSM";; *) echo "$1";; esac; }
-stem() { echo "$1" | tr 'A-Z' 'a-z' | tr -cs 'a-z0-9\n' '-' | sed 's/-$//'; }
 train_seed() { python3 -c "import sys; from colson.policy import load_policy; print(load_policy(sys.argv[1]).config.seed)" "$1"; }
 for p in $policies; do
   [ "$tables" = guidance ] && break
-  m=$(label "$p")
-  s=$(train_seed "$p")
-  for model in orca sf; do
-    for vis in visible invisible; do
-      for n in 5 10 15 20; do
-        [ "$model" = sf ] && [ "$n" != 5 ] && continue   # the figure is drawn for ORCA pedestrians
-        # labelled with the policy's own training seed; scripts/seed_tables.sh adds further seeds
-        colson eval --policy "$p" --method "$m" --human-model "$model" --"$vis" --humans "$n" \
-          --episodes 500 --workers "${WORKERS:-1}" --no-progress \
-          --json "$out/$(stem "$m")-seed$s-$model-$vis-n$n.json" > /dev/null
-      done
-    done
-  done
+  # Tables I-II and the figure's cells (ORCA pedestrians), labelled with the policy's own training seed
+  HUMANS="5 10 15 20" bash "$(dirname "$0")/seed_tables.sh" "$p" "$(label "$p")" "$(train_seed "$p")" "$out" \
+    > /dev/null
 done
 # Tables III and IV: the main policy, trained without walls and without a companion objective
 main=${policies%% *}
