@@ -19,19 +19,15 @@ import torch
 
 from colson import api
 from colson.guidance.costs import build_guidance
-from colson.policy import load_policy
+from colson.policy import load_policy, world_observation
 from colson.sim.state import Observation, SimParams
 
 
 def encounter(batch: int, distance: float, wall_x: float) -> Observation:
-    """`batch` copies of the head-on state, robot frame relative quantities as the simulator's observation."""
-    px, py, vx, vy = 0.0, -4.0, 0.0, 1.0
-    robot = np.tile(np.array([[0.0 - px, 4.0 - py, vx, vy, np.pi / 2]], np.float32), (batch, 1))  # (B, 5)
-    human = np.array([[0.05, py + distance, 0.0, -1.0]]) - np.array([px, py, vx, vy])
-    humans = np.tile(human[None].astype(np.float32), (batch, 1, 1))  # (B, 1, 4)
-    return Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
-                       robot_pos=np.tile([[px, py]], (batch, 1)), wall_point=np.tile([[wall_x, py]], (batch, 1)),
-                       target_prev_pos=np.full((batch, 2), np.nan))
+    """`batch` copies of the head-on state."""
+    robot = (0.0, -4.0, 0.0, 1.0, 0.0, 4.0, np.pi / 2)  # (px, py, vx, vy, gx, gy, theta)
+    human = [(0.05, -4.0 + distance, 0.0, -1.0)]
+    return world_observation(robot, human, wall_point=(wall_x, -4.0))[np.zeros(batch, int)]
 
 
 def summary(v: np.ndarray) -> str:

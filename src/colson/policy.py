@@ -57,24 +57,33 @@ class _TrainedPolicy:
         return obs_to_tensors(obs)
 
     def act_one(self, robot_state, human_states) -> tuple[float, float]:
-        """One action outside the simulator, from world-frame quantities.
-
-        Args:
-            robot_state: (px, py, vx, vy, gx, gy, theta): position, velocity, goal (m, m/s) and heading (rad).
-            human_states: (N, 4) rows (px, py, vx, vy) of the pedestrians, world frame; N may be 0.
+        """One action outside the simulator, from world-frame quantities (see `world_observation`).
 
         Returns:
             (vx, vy) in m/s.
         """
-        px, py, vx, vy, gx, gy, theta = (float(v) for v in robot_state)
-        hs = np.asarray(human_states, dtype=np.float64).reshape(-1, 4)  # (N, 4)
-        robot = np.array([[gx - px, gy - py, vx, vy, theta]], dtype=np.float32)  # (1, 5)
-        humans = (hs - np.array([px, py, vx, vy]))[None].astype(np.float32)  # (1, N, 4)
-        obs = Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
-                          robot_pos=np.array([[px, py]]), wall_point=np.full((1, 2), np.nan),
-                          target_prev_pos=np.full((1, 2), np.nan))
-        v = self.act(obs)[0]
+        v = self.act(world_observation(robot_state, human_states))[0]
         return float(v[0]), float(v[1])
+
+
+def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan)) -> Observation:
+    """One-row observation from world-frame quantities, in the simulator's feature layout.
+
+    Args:
+        robot_state: (px, py, vx, vy, gx, gy, theta): position, velocity, goal (m, m/s) and heading (rad).
+        human_states: (N, 4) rows (px, py, vx, vy) of the pedestrians, world frame; N may be 0.
+        wall_point: (2,) nearest wall point for wall guidance; NaN for none.
+
+    Returns:
+        `Observation` with B = 1 and no companion target.
+    """
+    px, py, vx, vy, gx, gy, theta = (float(v) for v in robot_state)
+    hs = np.asarray(human_states, dtype=np.float64).reshape(-1, 4)  # (N, 4)
+    robot = np.array([[gx - px, gy - py, vx, vy, theta]], dtype=np.float32)  # (1, 5)
+    humans = (hs - np.array([px, py, vx, vy]))[None].astype(np.float32)  # (1, N, 4)
+    return Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
+                       robot_pos=np.array([[px, py]]), wall_point=np.asarray(wall_point, float).reshape(1, 2),
+                       target_prev_pos=np.full((1, 2), np.nan))
 
 
 def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig, dict]:
