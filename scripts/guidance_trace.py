@@ -33,6 +33,7 @@ def main() -> None:
     parser.add_argument("--scenario", default="corridor")
     parser.add_argument("--humans", type=int, default=3)
     parser.add_argument("--corridor-width", type=float, default=SimParams.corridor_width, help="metres")
+    parser.add_argument("--corridor-offset", type=float, default=SimParams.corridor_offset, help="metres")
     parser.add_argument("--guidance", nargs="+", default=["wall:100"], help="NAME[:WEIGHT] terms")
     parser.add_argument("--split", default="val")
     parser.add_argument("--case", type=int, default=0)
@@ -43,7 +44,8 @@ def main() -> None:
 
     torch.set_num_threads(1)
     policy = load_policy(args.policy)
-    params = SimParams(scenario=args.scenario, num_humans=args.humans, corridor_width=args.corridor_width)
+    params = SimParams(scenario=args.scenario, num_humans=args.humans, corridor_width=args.corridor_width,
+                       corridor_offset=args.corridor_offset)
     terms = api.parse_guidance(args.guidance)
     env = BatchedCrowdEnv(params, 1, split=args.split, first_case=args.case)
     obs = env.reset()

@@ -3,7 +3,8 @@
 # one line per weight with success, pedestrian and wall collisions (corridor) or success and Frechet distance
 # (companion). A weight list of "-" skips that scenario.
 #   bash scripts/select_guidance.sh [POLICY] [WALL_WEIGHTS] [COMPANION_WEIGHTS]
-# CORRIDOR_WIDTH=M evaluates the corridor at M metres instead of SimParams.corridor_width.
+# CORRIDOR_WIDTH=M and CORRIDOR_OFFSET=M evaluate the corridor at that width and route offset instead of
+# SimParams.corridor_width and corridor_offset.
 set -euo pipefail
 policy=${1:-qsm-a}
 walls=${2:-"0 1 10 30 100 300"}
@@ -11,12 +12,13 @@ companions=${3:-"0 1 3 10 30"}
 [ "$walls" = - ] && walls=""
 [ "$companions" = - ] && companions=""
 episodes=${EPISODES:-100}
-width=()
-[ -n "${CORRIDOR_WIDTH:-}" ] && width=(--corridor-width "$CORRIDOR_WIDTH")
+layout=()
+[ -n "${CORRIDOR_WIDTH:-}" ] && layout=(--corridor-width "$CORRIDOR_WIDTH")
+[ -n "${CORRIDOR_OFFSET:-}" ] && layout+=(--corridor-offset "$CORRIDOR_OFFSET")
 tmp=$(mktemp -d)
 show() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], *[f'{k}={d[k]:.3f}' if isinstance(d.get(k), float) else f'{k}={d.get(k)}' for k in sys.argv[3:]])" "$@"; }
 for w in $walls; do
-  colson eval --policy "$policy" --scenario corridor "${width[@]}" --split val --episodes "$episodes" \
+  colson eval --policy "$policy" --scenario corridor "${layout[@]}" --split val --episodes "$episodes" \
     --workers "${WORKERS:-1}" --guidance "wall:$w" --no-progress --json "$tmp/w.json" > /dev/null
   show "$tmp/w.json" "corridor wall:$w" success_rate human_collision_rate wall_collision_rate nav_time
 done

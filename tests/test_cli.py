@@ -44,15 +44,19 @@ def test_bad_arguments_exit_nonzero_with_clear_message():
     assert r.exit_code != 0 and "corridor_width" in r.output
 
 
-def test_corridor_width_option_sets_the_scenario(tmp_path):
-    widths = []
-    for width in ("3.0", "5.0"):
+def test_corridor_options_set_the_scenario(tmp_path):
+    layouts = []
+    for width, offset in (("3.0", "0"), ("5.0", "-1.5")):
         p = tmp_path / f"c{width}.json"
         res = CliRunner().invoke(main, ["eval", "--policy", "orca", "--scenario", "corridor", "--corridor-width", width,
-                                        "--episodes", "2", "--json", str(p), "--no-progress"])
+                                        "--corridor-offset", offset, "--episodes", "2", "--json", str(p),
+                                        "--no-progress"])
         assert res.exit_code == 0, res.output
-        widths.append(json.loads(p.read_text())["config"]["sim"]["corridor_width"])
-    assert widths == [3.0, 5.0]
+        sim = json.loads(p.read_text())["config"]["sim"]
+        layouts.append((sim["corridor_width"], sim["corridor_offset"]))
+    assert layouts == [(3.0, 0.0), (5.0, -1.5)]
+    r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--scenario", "corridor", "--corridor-width", "3.0"])
+    assert r.exit_code != 0 and "corridor_offset must lie strictly between -1.2 and 1.2" in r.output
 
 
 def test_report_on_malformed_results_dir_fails_clearly(tmp_path):

@@ -25,14 +25,18 @@ def _sim_options(f):
     f = click.option("--kinematics", type=click.Choice(KINEMATICS), default="holonomic", show_default=True)(f)
     f = click.option("--corridor-width", type=float, default=None,
                      help="Corridor scenario: metres between the walls [SimParams default].")(f)
+    f = click.option("--corridor-offset", type=float, default=None,
+                     help="Corridor scenario: metres the robot's route runs right of the centre line (0: on it) "
+                          "[SimParams default].")(f)
     return f
 
 
-def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width=None):
+def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width=None, corridor_offset=None):
     from colson.sim.state import SimParams
 
     default_humans = {"corridor": 3}.get(scenario, 5)
-    extra = {} if corridor_width is None else {"corridor_width": corridor_width}
+    extra = {k: v for k, v in (("corridor_width", corridor_width), ("corridor_offset", corridor_offset))
+             if v is not None}
     return SimParams(scenario=scenario, human_model=human_model, robot_visible=visible,
                      num_humans=default_humans if humans is None else humans, kinematics=kinematics, **extra)
 
@@ -61,15 +65,16 @@ def main():
 @click.option("--render", "render_path", type=click.Path(dir_okay=False), default=None,
               help="Draw the first episode's trajectories to this PNG/SVG.")
 @click.option("--progress/--no-progress", default=True)
-def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, episodes, first_case,
-             split, guidance, workers, batch_size, torch_threads, seed, method, train_seed, json_path, csv_path,
+def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, episodes,
+             first_case, split, guidance, workers, batch_size, torch_threads, seed, method, train_seed, json_path, csv_path,
              render_path, progress):
     """Evaluate a robot policy and print every metric."""
     from colson import api
 
     try:
         spec = api.EvalSpec(policy=policy or api.DEFAULT_POLICY,
-                            sim=_sim_params(scenario, human_model, visible, humans, kinematics, corridor_width),
+                            sim=_sim_params(scenario, human_model, visible, humans, kinematics, corridor_width,
+                                           corridor_offset),
                             episodes=episodes, first_case=first_case, split=split, seed=seed,
                             guidance=tuple(guidance), workers=workers, batch_size=batch_size,
                             torch_threads=torch_threads, method=method,
@@ -133,13 +138,13 @@ def report_cmd(results_dir, out):
 @click.option("--compare/--no-compare", default=False, help="Guided and unguided side by side.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="PNG/SVG picture, or GIF/MP4 animation.")
-def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, case, guidance, compare,
-               seed, out):
+def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, case,
+               guidance, compare, seed, out):
     """Draw an episode's trajectories, or animate it (by the --out suffix)."""
     from colson import api
 
     try:
-        sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width)
+        sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset)
         paths = api.render(policy or api.DEFAULT_POLICY, sim, case, tuple(guidance), compare, seed, Path(out))
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         _fail(exc)

@@ -68,6 +68,11 @@ def test_corridor_and_companion_layout():
     e = generate(p, "test", 0)
     assert (np.abs(e.human_pos[:, 0]) < p.corridor_width / 2).all() and (e.human_pos[:, 1] > 0).all()
     assert (e.human_goal[:, 1] < -p.corridor_length / 2).all()  # they walk out of the far end, not park inside
+    # The route keeps right: start and goal corridor_offset right of the centre line, 0.6 m clear of the wall.
+    assert e.robot_pos[0] == e.robot_goal[0] == p.corridor_offset > 0
+    assert p.corridor_width / 2 - p.corridor_offset - p.robot_radius == pytest.approx(0.6)
+    centred = generate(p.replace(corridor_offset=0.0), "test", 0)
+    assert centred.robot_pos[0] == 0.0 and np.array_equal(centred.human_pos, e.human_pos)  # same pedestrians
     sides = []
     for case in range(20):
         c = generate(SimParams(scenario="companion"), "test", case)
@@ -83,5 +88,8 @@ def test_bad_parameters_name_the_field():
         SimParams(scenario="maze")
     with pytest.raises(ValueError, match="human_radius must be a finite number > 0"):
         SimParams(human_radius=-0.3)
+    with pytest.raises(ValueError, match="corridor_offset must lie strictly between -1.325 and 1.325 m"):
+        SimParams(scenario="corridor", corridor_width=3.25, corridor_offset=1.6)
+    SimParams(scenario="circle_crossing", corridor_width=3.25, corridor_offset=1.6)  # no corridor, no check
     with pytest.raises(ValueError, match="human_model must be one of orca, sf"):
         SimParams(human_model="rvo")

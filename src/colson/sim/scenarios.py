@@ -117,7 +117,8 @@ def _square_crossing(seed, n, width, min_dist, robot_pos, robot_goal, max_attemp
 
 
 def corridor_walls(params: SimParams) -> Walls:
-    """Two wall slabs flanking the robot's straight path, inner faces at x = +-corridor_width / 2."""
+    """Two wall slabs along the robot's straight path, inner faces at x = +-corridor_width / 2 (the route runs at
+    x = corridor_offset)."""
     half = params.corridor_width / 2.0
     t = 0.2  # slab thickness (m)
     y0, y1 = -params.corridor_length / 2.0, params.corridor_length / 2.0
@@ -154,6 +155,7 @@ def generate(params: SimParams, split: str, case: int) -> Episode:
         _square_crossing(seed, n, params.square_width, spacing, robot_pos, robot_goal, params.max_spawn_attempts,
                          pos, goal)
     elif params.scenario == "corridor":
+        robot_pos[0] = robot_goal[0] = params.corridor_offset
         _corridor(_legacy(seed), params, pos, goal)
     elif params.scenario == "companion":
         target = _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal)

@@ -132,8 +132,11 @@ class SimParams:
     """Radius (m) of the circle-crossing circle; the robot goes from (0, -r) to (0, r)."""
     square_width: float = 20.0
     """Side (m) of the square-crossing square (RGL's value)."""
-    corridor_width: float = 3.25
-    """Corridor scenario: distance (m) between the inner wall faces (chosen by scripts/corridor_width.sh)."""
+    corridor_width: float = 5.0
+    """Corridor scenario: distance (m) between the inner wall faces (chosen by scripts/corridor_layout.sh)."""
+    corridor_offset: float = 1.6
+    """Corridor scenario: how far (m) the robot's route runs right of the centre line (+x, the robot's right as
+    it walks +y): it keeps to the right of the hallway, 0.6 m clear of the wall (scripts/corridor_layout.sh)."""
     corridor_length: float = 12.0
     """Corridor scenario: length (m) of the walls, centred on the robot's route."""
     robot_radius: float = 0.3
@@ -180,6 +183,10 @@ class SimParams:
                                "human_radius", "robot_v_pref", "human_v_pref", "companion_target_speed", "max_rotation",
                                "gamma"))
         _check_positive(self, ("discomfort_dist", "discomfort_penalty_factor"), allow_zero=True)
+        clear = self.corridor_width / 2.0 - self.robot_radius
+        if self.scenario == "corridor" and not abs(float(self.corridor_offset)) < clear:
+            raise ValueError(f"corridor_offset must lie strictly between -{clear:g} and {clear:g} m (the route must "
+                             f"clear both walls: corridor_width / 2 - robot_radius); got {self.corridor_offset!r}")
         if self.time_limit <= 1.0:
             raise ValueError(f"time_limit must be > 1 s (the timeout fires at time_limit - 1); got {self.time_limit}")
         if not (isinstance(self.max_spawn_attempts, int) and self.max_spawn_attempts >= 1):

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The corridor scenario's layout (SimParams.corridor_width and corridor_offset), chosen on the val split from
+# unguided runs only: a hallway WIDTH metres wide whose route keeps CLEARANCE metres between the robot and the
+# right-hand wall (corridor_offset = WIDTH / 2 - robot radius - CLEARANCE). Rule: the widest hallway on the
+# grid in which some clearance of at least 0.5 m leaves the unguided policy at most 10% success on 100 val
+# cases (the challenge Table III asks for), and at that width the largest such clearance. The ORCA robot,
+# which sees the walls, runs beside it to show each layout is passable. One line per layout and policy.
+#   bash scripts/corridor_layout.sh [POLICY] [WIDTHS] [CLEARANCES]
+# OFFSET=M in the environment fixes the route offset instead (OFFSET=0: the route on the centre line).
+set -euo pipefail
+policy=${1:-qsm-a}
+widths=${2:-"4.5 5.0 5.5 6.0"}
+clearances=${3:-"0.5 0.6 0.7 0.8"}
+[ -n "${OFFSET:-}" ] && clearances=-  # one pass per width at the given offset
+tmp=$(mktemp -d)
+for width in $widths; do
+  for clear in $clearances; do
+    offset=${OFFSET:-$(python3 -c "print(round($width / 2 - 0.3 - $clear, 3))")}
+    for p in orca "$policy"; do
+      colson eval --policy "$p" --scenario corridor --corridor-width "$width" --corridor-offset "$offset" \
+        --split val --episodes 100 --workers "${WORKERS:-1}" --no-progress --json "$tmp/r.json" > /dev/null
+      python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(f\"width {sys.argv[2]} offset {sys.argv[3]} {sys.argv[4]:>8}: success {d['success_rate']:.2f} Col-P {d['human_collision_rate']:.2f} Col-W {d['wall_collision_rate']:.2f} timeout {d['timeout_rate']:.2f}\")" \
+        "$tmp/r.json" "$width" "$offset" "$p"
+    done
+  done
+done
+rm -r "$tmp"
