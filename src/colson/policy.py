@@ -66,16 +66,18 @@ class _TrainedPolicy:
         return float(v[0]), float(v[1])
 
 
-def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan)) -> Observation:
+def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan),
+                      target_prev=(np.nan, np.nan)) -> Observation:
     """One-row observation from world-frame quantities, in the simulator's feature layout.
 
     Args:
         robot_state: (px, py, vx, vy, gx, gy, theta): position, velocity, goal (m, m/s) and heading (rad).
         human_states: (N, 4) rows (px, py, vx, vy) of the pedestrians, world frame; N may be 0.
         wall_point: (2,) nearest wall point for wall guidance; NaN for none.
+        target_prev: (2,) companion target one step ago, for companion guidance; NaN for none.
 
     Returns:
-        `Observation` with B = 1 and no companion target.
+        `Observation` with B = 1.
     """
     px, py, vx, vy, gx, gy, theta = (float(v) for v in robot_state)
     hs = np.asarray(human_states, dtype=np.float64).reshape(-1, 4)  # (N, 4)
@@ -83,7 +85,7 @@ def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan)) ->
     humans = (hs - np.array([px, py, vx, vy]))[None].astype(np.float32)  # (1, N, 4)
     return Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
                        robot_pos=np.array([[px, py]]), wall_point=np.asarray(wall_point, float).reshape(1, 2),
-                       target_prev_pos=np.full((1, 2), np.nan))
+                       target_prev_pos=np.asarray(target_prev, float).reshape(1, 2))
 
 
 def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig, dict]:

@@ -131,16 +131,14 @@ def policy_observation(robot: RobotState, goal, human_pos, human_vel, wall_point
         `colson.sim.state.Observation` with B = 1.
     """
     # act_one() takes no wall point or companion target, so guidance needs the observation itself.
-    from colson.sim.state import Observation
+    from colson.policy import world_observation
 
     p = rotate((robot.px, robot.py), angle)  # (2,)
     v = rotate((robot.vx, robot.vy), angle)
     hp = rotate(np.asarray(human_pos, float).reshape(-1, 2), angle)  # (N, 2)
     hv = rotate(np.asarray(human_vel, float).reshape(-1, 2), angle)
-    humans = np.concatenate([hp - p, hv - v], axis=-1)[None].astype(np.float32)  # (1, N, 4)
-    feat = np.concatenate([rotate(goal, angle) - p, v, [HOLONOMIC_HEADING]])[None].astype(np.float32)  # (1, 5)
-    return Observation(robot=feat, humans=humans, mask=np.ones(humans.shape[:2], bool), robot_pos=p[None],
-                       wall_point=rotate(wall_point, angle)[None], target_prev_pos=rotate(target_prev, angle)[None])
+    return world_observation((*p, *v, *rotate(goal, angle), HOLONOMIC_HEADING), np.concatenate([hp, hv], axis=-1),
+                             rotate(wall_point, angle), rotate(target_prev, angle))
 
 
 class Navigator:
