@@ -15,7 +15,7 @@ clearances=${3:-"0.5 0.6 0.7 0.8"}
 tmp=$(mktemp -d)
 for width in $widths; do
   for clear in $clearances; do
-    offset=${OFFSET:-$(python3 -c "print(round($width / 2 - 0.3 - $clear, 3))")}
+    offset=${OFFSET:-$(python3 -c "from colson.sim.state import SimParams as S; print(round($width / 2 - S.robot_radius - $clear, 3))")}
     for p in orca "$policy"; do
       colson eval --policy "$p" --scenario corridor --corridor-width "$width" --corridor-offset "$offset" \
         --split val --episodes 100 --workers "${WORKERS:-1}" --no-progress --json "$tmp/r.json" > /dev/null

@@ -179,9 +179,9 @@ class SimParams:
             raise ValueError(f"num_humans must be an integer in 0..200; got {self.num_humans!r}")
         if not isinstance(self.robot_visible, bool):
             raise ValueError(f"robot_visible must be true or false; got {self.robot_visible!r}")
-        _check_positive(self, ("dt", "time_limit", "circle_radius", "square_width", "corridor_width", "corridor_length", "robot_radius",
-                               "human_radius", "robot_v_pref", "human_v_pref", "companion_target_speed", "max_rotation",
-                               "gamma"))
+        _check_positive(self, ("dt", "time_limit", "circle_radius", "square_width", "corridor_width",
+                               "corridor_length", "robot_radius", "human_radius", "robot_v_pref", "human_v_pref",
+                               "companion_target_speed", "max_rotation", "gamma"))
         _check_positive(self, ("discomfort_dist", "discomfort_penalty_factor"), allow_zero=True)
         clear = self.corridor_width / 2.0 - self.robot_radius
         if self.scenario == "corridor" and not abs(float(self.corridor_offset)) < clear:
