@@ -21,7 +21,20 @@ for width in $widths; do
         --split val --episodes 100 --workers "${WORKERS:-1}" --no-progress --json "$tmp/r.json" > /dev/null
       python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(f\"width {sys.argv[2]} offset {sys.argv[3]} {sys.argv[4]:>8}: success {d['success_rate']:.2f} Col-P {d['human_collision_rate']:.2f} Col-W {d['wall_collision_rate']:.2f} timeout {d['timeout_rate']:.2f}\")" \
         "$tmp/r.json" "$width" "$offset" "$p"
+      [ "$p" = "$policy" ] && python3 -c "import json,sys; print(sys.argv[2], sys.argv[3], sys.argv[4], json.load(open(sys.argv[1]))['success_rate'])" \
+        "$tmp/r.json" "$width" "$clear" "$offset" >> "$tmp/grid.txt"
     done
   done
 done
+# The rule: widest width with a clearance >= 0.5 m at <= 10% unguided success, then the largest such clearance.
+[ -z "${OFFSET:-}" ] && python3 - "$tmp/grid.txt" <<'PY'
+import sys
+rows = [line.split() for line in open(sys.argv[1])]
+ok = [(float(w), float(c), o) for w, c, o, s in rows if float(c) >= 0.5 and float(s) <= 0.10]
+if ok:
+    w, c, o = max(ok)
+    print(f"chosen: --corridor-width {w:g} --corridor-offset {o} (clearance {c:g} m)")
+else:
+    print("chosen: none (no layout on the grid meets the rule)")
+PY
 rm -r "$tmp"
