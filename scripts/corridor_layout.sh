@@ -19,10 +19,9 @@ for width in $widths; do
     for p in orca "$policy"; do
       colson eval --policy "$p" --scenario corridor --corridor-width "$width" --corridor-offset "$offset" \
         --split val --episodes 100 --workers "${WORKERS:-1}" --no-progress --json "$tmp/r.json" > /dev/null
-      python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(f\"width {sys.argv[2]} offset {sys.argv[3]} {sys.argv[4]:>8}: success {d['success_rate']:.2f} Col-P {d['human_collision_rate']:.2f} Col-W {d['wall_collision_rate']:.2f} timeout {d['timeout_rate']:.2f}\")" \
-        "$tmp/r.json" "$width" "$offset" "$p"
-      [ "$p" = "$policy" ] && python3 -c "import json,sys; print(sys.argv[2], sys.argv[3], sys.argv[4], json.load(open(sys.argv[1]))['success_rate'])" \
-        "$tmp/r.json" "$width" "$clear" "$offset" >> "$tmp/grid.txt"
+      # one line per layout and policy; the evaluated policy's success also goes to the grid the rule reads
+      python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(f\"width {sys.argv[2]} offset {sys.argv[3]} {sys.argv[4]:>8}: success {d['success_rate']:.2f} Col-P {d['human_collision_rate']:.2f} Col-W {d['wall_collision_rate']:.2f} timeout {d['timeout_rate']:.2f}\"); sys.argv[5] == 'grid' and print(sys.argv[2], sys.argv[6], sys.argv[3], d['success_rate'], file=open(sys.argv[7], 'a'))" \
+        "$tmp/r.json" "$width" "$offset" "$p" "$([ "$p" = "$policy" ] && echo grid || echo -)" "$clear" "$tmp/grid.txt"
     done
   done
 done
