@@ -509,9 +509,14 @@ def _figure(figsize: tuple[float, float]):
 
 
 def _save(fig, out_dir: Path, stem: str) -> list[Path]:
+    # Same results, same bytes: no date in the SVG and fixed SVG element ids, so a regenerated report only
+    # shows up in a diff where a number moved.
+    from matplotlib import rc_context
+
     paths = [out_dir / f"{stem}.png", out_dir / f"{stem}.svg"]
-    for p in paths:
-        fig.savefig(p, dpi=150, bbox_inches="tight")
+    with rc_context({"svg.hashsalt": "colson"}):
+        for p in paths:
+            fig.savefig(p, dpi=150, bbox_inches="tight", metadata={"Date": None} if p.suffix == ".svg" else None)
     return paths
 
 
