@@ -1,7 +1,8 @@
 # colson cawr CPU training, the provisional CAWR baseline (colson.algos.cawr) on the budget of the shipped QSM-A
 # (qsm-a-cpu-select.yaml): same simulator, encoders, critics, pre-fill, critic warm start, 20k episodes x 2
-# updates and dense validation. The qsm section's alpha fields are unused; CAWR's own fields are in the cawr
-# section.
+# updates. Validation (300 val cases) and checkpoints come every 400 episodes: runs stall into timeouts by about
+# 2000 episodes (docs/DESIGN.md, "Baselines"), so the best checkpoint is an early one. The qsm section's alpha
+# fields are unused; CAWR's own fields are in the cawr section.
 algo: cawr
 seed: 0
 sim:
@@ -177,8 +178,8 @@ bootstrap_timeouts: true
 updates_per_episode: 2.0
 replay_capacity: 1000000
 torch_threads: 1
-checkpoint_every_episodes: 2000
-val_every_episodes: 1000
+checkpoint_every_episodes: 400
+val_every_episodes: 400
 val_episodes: 300
 log_every_episodes: 200
 success_window: 200
