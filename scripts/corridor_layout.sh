@@ -2,9 +2,10 @@
 # The corridor scenario's layout (SimParams.corridor_width and corridor_offset), chosen on the val split from
 # unguided runs only: a hallway WIDTH metres wide whose route keeps CLEARANCE metres between the robot and the
 # right-hand wall (corridor_offset = WIDTH / 2 - robot radius - CLEARANCE). Rule: the widest hallway on the
-# grid in which some clearance of at least 0.5 m leaves the unguided policy at most 10% success on 100 val
-# cases (the challenge Table III asks for), and at that width the largest such clearance. The ORCA robot,
-# which sees the walls, runs beside it to show each layout is passable. One line per layout and policy.
+# grid in which some clearance of at least 0.5 m leaves the unguided policy at most 10% success on EPISODES
+# val cases (the challenge Table III asks for; default 100), and at that width the largest such clearance.
+# The ORCA robot, which sees the walls, runs beside it to show each layout is passable. One line per layout
+# and policy.
 #   bash scripts/corridor_layout.sh [POLICY] [WIDTHS] [CLEARANCES]
 # OFFSET=M in the environment fixes the route offset instead (OFFSET=0: the route on the centre line).
 set -euo pipefail
@@ -18,7 +19,7 @@ for width in $widths; do
     offset=${OFFSET:-$(python3 -c "from colson.sim.state import SimParams as S; print(round($width / 2 - S.robot_radius - $clear, 3))")}
     for p in orca "$policy"; do
       colson eval --policy "$p" --scenario corridor --corridor-width "$width" --corridor-offset "$offset" \
-        --split val --episodes 100 --workers "${WORKERS:-1}" --no-progress --json "$tmp/r.json" > /dev/null
+        --split val --episodes "${EPISODES:-100}" --workers "${WORKERS:-1}" --no-progress --json "$tmp/r.json" > /dev/null
       # one line per layout and policy; the evaluated policy's success also goes to the grid the rule reads
       python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(f\"width {sys.argv[2]} offset {sys.argv[3]} {sys.argv[4]:>8}: success {d['success_rate']:.2f} Col-P {d['human_collision_rate']:.2f} Col-W {d['wall_collision_rate']:.2f} timeout {d['timeout_rate']:.2f}\"); sys.argv[5] == 'grid' and print(sys.argv[2], sys.argv[6], sys.argv[3], d['success_rate'], file=open(sys.argv[7], 'a'))" \
         "$tmp/r.json" "$width" "$offset" "$p" "$([ "$p" = "$policy" ] && echo grid || echo -)" "$clear" "$tmp/grid.txt"
