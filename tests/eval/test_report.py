@@ -222,3 +222,12 @@ def test_time_without_any_success_is_not_a_time(tmp_path):
     line_on = next(li for li in t3.splitlines() if li.startswith("| w/ guidance"))
     assert "n/a" in line_off and "30.00" not in line_off
     assert "9.00 ± 0.00" in line_on  # the seed without successes does not enter the mean
+
+
+@pytest.mark.parametrize("n", [3, 10, 12, 20])
+def test_each_method_of_a_figure_gets_its_own_colour(n):
+    from matplotlib.colors import to_rgba
+
+    from colson.eval.report import _method_colour
+
+    assert len({to_rgba(_method_colour(k, n)) for k in range(n)}) == n

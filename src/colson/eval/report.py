@@ -520,6 +520,16 @@ def _save(fig, out_dir: Path, stem: str) -> list[Path]:
     return paths
 
 
+def _method_colour(k: int, n: int):
+    """The k-th of n distinct colours: matplotlib's ten cycle colours, then tab20's lighter shades, so that no two
+    methods of one figure share a colour up to 20 methods."""
+    if n <= 10:
+        return f"C{k}"
+    from matplotlib import colormaps
+
+    return colormaps["tab20"]((2 * k + (k >= 10)) % 20 / 20 + 0.025)
+
+
 def plot_success_vs_humans(results: list[Result], out_dir: Path) -> list[Path]:
     """Success rate against crowd size for the unguided circle-crossing runs, one figure per pedestrian model.
 
@@ -554,8 +564,8 @@ def plot_success_vs_humans(results: list[Result], out_dir: Path) -> list[Path]:
                 std = [100 * c.stats["success_rate"][1] for c in cells]
                 # Rule-based reference rows are dashed so the learned methods stand out.
                 ls = "--" if _is_reference(by_method[method][0]) else "-"
-                ax.errorbar(xs, mean, yerr=std, marker="o", ms=4, capsize=3, lw=1.5, ls=ls, color=f"C{k % 10}",
-                            label=method)
+                ax.errorbar(xs, mean, yerr=std, marker="o", ms=4, capsize=3, lw=1.5, ls=ls,
+                            color=_method_colour(k, len(methods)), label=method)
             ax.set_title(f"{'Visible' if visible else 'Invisible'} ({crowd} pedestrians)")
             ax.set_ylabel("Success rate [%]")
             ax.set_ylim(-2, 102)
