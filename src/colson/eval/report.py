@@ -527,7 +527,7 @@ def _method_colour(k: int, n: int):
         return f"C{k}"
     from matplotlib import colormaps
 
-    return colormaps["tab20"]((2 * k + (k >= 10)) % 20 / 20 + 0.025)
+    return colormaps["tab20"]((2 * k + (k >= 10)) % 20)  # dark shades first (tab10's), then the light ones
 
 
 def plot_success_vs_humans(results: list[Result], out_dir: Path) -> list[Path]:
