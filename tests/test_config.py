@@ -51,6 +51,16 @@ def test_shipped_yaml_matches_the_preset(algo):
     assert load_train_config(algo) == preset(algo)
 
 
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_config_loads_and_round_trips(path):
+    if path.name.startswith("grid-"):
+        from colson.grid import load_grid
+        assert load_grid(path).cells
+        return
+    cfg = from_yaml(path, TrainConfig)
+    assert from_yaml(to_yaml(cfg), TrainConfig) == cfg
+
+
 def test_presets_and_overrides():
     assert preset("qsm").qsm.alpha_start == preset("qsm").qsm.alpha_end == 400.0
     assert preset("qsm-a").qsm.alpha_start == 1.0

@@ -30,6 +30,14 @@ def test_axes_expand_to_their_product_and_builtins_collapse_seeds_and_guidance()
     assert len(set(_names(g))) == len(g.cells)
 
 
+def test_a_fixed_policy_takes_seeds_as_sampling_seeds_only():
+    g = grid.parse_grid({"methods": [{"method": "QSM-A", "policy": "qsm-a"}], "seeds": [0, 1]})
+    assert [(c.seed, c.eval_seed) for c in g.cells] == [(None, 0), (None, 1)]
+    assert len(set(_names(g))) == 2
+    assert "--train-seed" not in g.cells[0].command()
+    assert grid._eval_spec(g.cells[0], g).train_seed is None  # the result takes the checkpoint's own seed
+
+
 def test_scenario_default_crowd_and_a_single_value_for_a_list():
     g = grid.parse_grid({"methods": "orca", "scenarios": ["corridor", "circle_crossing"]})
     assert [(c.scenario, c.humans) for c in g.cells] == [("corridor", 3), ("circle_crossing", 5)]

@@ -11,7 +11,7 @@ Eval spec (only `methods` is required; lists may be given as a single value):
     methods:                       # policies: a name, or {method: LABEL, policy: NAME_OR_PATH}
       - orca
       - {method: QSM-A, policy: "runs/qsm-a-seed{seed}/best.safetensors"}
-    seeds: [0, 1, 2]               # the policy's training seed ({seed} in its path) and its sampling seed
+    seeds: [0, 1, 2]               # the sampling seed, and the training seed where {seed} is in the path
     human_models: [orca, sf]
     visibility: [visible, invisible]
     humans: [5, 10]                # default: the scenario's crowd (corridor 3, else 5)
@@ -80,7 +80,8 @@ class Cell:
     policy: str
     """Policy name or checkpoint path with {seed} filled in (eval); the algorithm (train)."""
     seed: int | None
-    """Training seed of the policy; None for the deterministic built-in policies."""
+    """Training seed of the policy, where the spec's path names one ({seed}); else None, and the result records
+    the checkpoint's own seed (a shipped policy's included)."""
     scenario: str = "circle_crossing"
     human_model: str = "orca"
     visible: bool = True
@@ -319,7 +320,7 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
         if builtin and (guidance or seed != seeds[0]):
             continue  # deterministic and unguidable: one cell covers every seed
         cell = Cell(mode="eval", method=method, policy=policy.replace("{seed}", str(seed)),
-                    seed=None if builtin else seed, scenario=scenario, human_model=model, visible=visible,
+                    seed=seed if "{seed}" in policy else None, scenario=scenario, human_model=model, visible=visible,
                     humans=({"corridor": 3}.get(scenario, 5) if n is None else n), guidance=guidance,
                     episodes=episodes, first_case=first_case, split=split,
                     eval_seed=seed if eval_seed is None else eval_seed)
