@@ -221,7 +221,9 @@ def test_time_without_any_success_is_not_a_time(tmp_path):
     line_off = next(li for li in t3.splitlines() if li.startswith("| w/o guidance"))
     line_on = next(li for li in t3.splitlines() if li.startswith("| w/ guidance"))
     assert "n/a" in line_off and "30.00" not in line_off
-    assert "9.00 ± 0.00" in line_on  # the seed without successes does not enter the mean
+    assert "9.00 ± 0.00 (1 of 2 seeds)" in line_on  # the seed without successes does not enter the mean
+    assert "(1 of 2 seeds)" in (tmp_path / "out" / "table3_corridor.tex").read_text()
+    assert "seeds)" not in line_off
 
 
 @pytest.mark.parametrize("n", [3, 10, 12, 20])

@@ -386,6 +386,14 @@ def _value(cell: Cell | None, col: Column) -> tuple[float, float] | None:
     return mean * col.scale, std * col.scale
 
 
+def _seed_note(cell: Cell | None, col: Column) -> str:
+    """' (k of n seeds)' where the mean leaves seeds out: an exec. time over the seeds with any success."""
+    if cell is None or col is not TIME or col.key not in cell.stats:
+        return ""
+    used = sum(r.metrics["success_rate"] > 0 for r in cell.results)
+    return f" ({used} of {len(cell.results)} seeds)" if 0 < used < len(cell.results) else ""
+
+
 def _bold_mask(table: Table) -> list[list[list[bool]]]:
     """[row][group][column] True where the (displayed) mean is the best among the non-reference rows."""
     mask = [[[False] * len(table.columns) for _ in table.groups] for _ in table.rows]
@@ -434,7 +442,9 @@ def _provenance(table: Table) -> list[str]:
     return lines
 
 
-STD_NOTE = "Mean ± population std (ddof = 0) over seeds; a single seed shows ± 0."
+STD_NOTE = ("Mean ± population std (ddof = 0) over seeds; a single seed shows ± 0. Rates in %, exec. time over "
+            "successful episodes only, so a seed without any success has no time and is left out of its mean "
+            "(marked 'k of n seeds').")
 
 
 def table_markdown(table: Table) -> str:
@@ -446,10 +456,10 @@ def table_markdown(table: Table) -> str:
     for i, row in enumerate(table.rows):
         cells = [row.label.replace("|", r"\|")]
         for g, cell in enumerate(row.cells):
-            cells += [_fmt(_value(cell, col), col.digits, mask[i][g][c], latex=False)
+            cells += [_fmt(_value(cell, col), col.digits, mask[i][g][c], latex=False) + _seed_note(cell, col)
                       for c, col in enumerate(table.columns)]
         out.append("| " + " | ".join(cells) + " |")
-    out += ["", STD_NOTE + " Rates in %, exec. time over successful episodes only.", "", "Produced by:", "",
+    out += ["", STD_NOTE, "", "Produced by:", "",
             "```"] + _provenance(table) + ["```", ""]
     return "\n".join(out)
 
@@ -486,10 +496,10 @@ def table_latex(table: Table) -> str:
         groups = []
         for g, cell in enumerate(row.cells):
             groups.append(" & ".join(_fmt(_value(cell, col), col.digits, mask[i][g][c], latex=True)
-                                     for c, col in enumerate(table.columns)))
+                                     + _seed_note(cell, col) for c, col in enumerate(table.columns)))
         out.append(f"        {_latex_escape(row.label)} & " + " & & ".join(groups) + " \\\\")
     out += ["        \\bottomrule", "    \\end{tabular}", f"\\end{{{env}}}",
-            f"% {STD_NOTE} Rates in %, exec. time over successful episodes only.", "% Produced by:"]
+            f"% {STD_NOTE}", "% Produced by:"]
     out += [f"% {line}" for line in _provenance(table)]
     return "\n".join(out) + "\n"
 
