@@ -37,7 +37,7 @@ def test_bad_arguments_exit_nonzero_with_clear_message():
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--episodes", "600"])
     assert r.exit_code != 0 and "500 cases" in r.output
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--humans", "-1"])
-    assert r.exit_code != 0 and "num_humans" in r.output
+    assert r.exit_code != 0 and "--humans (num_humans) must be" in r.output
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--guidance", "wall"])
     assert r.exit_code != 0 and "diffusion policies" in r.output
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--scenario", "corridor", "--corridor-width", "0"])
@@ -56,7 +56,7 @@ def test_corridor_options_set_the_scenario(tmp_path):
         layouts.append((sim["corridor_width"], sim["corridor_offset"]))
     assert layouts == [(3.0, 0.0), (5.0, -1.5)]
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--scenario", "corridor", "--corridor-width", "3.0"])
-    assert r.exit_code != 0 and "corridor_offset must lie strictly between -1.2 and 1.2" in r.output
+    assert r.exit_code != 0 and "--corridor-offset (corridor_offset) must lie strictly between -1.2 and 1.2" in r.output
 
 
 def test_report_on_malformed_results_dir_fails_clearly(tmp_path):
@@ -80,7 +80,42 @@ def test_report_regenerates_orca_rows(tmp_path):
 
 def test_unknown_policy_lists_names():
     r = CliRunner().invoke(main, ["eval", "--policy", "no-such-policy", "--episodes", "2"])
-    assert r.exit_code != 0 and "qsm-a" in r.output
+    assert r.exit_code != 0 and all(name in r.output for name in ("qsm-a", "orca", "constant_velocity"))
+
+
+def _refused(args, *expected):
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code != 0 and r.exception is not None and isinstance(r.exception, SystemExit), r.output
+    assert "Traceback" not in r.output and all(e in r.output for e in expected), r.output
+    return r
+
+
+def test_bad_files_and_output_paths_are_refused_before_any_work(tmp_path):
+    fake = tmp_path / "fake.safetensors"
+    fake.write_text("hello")
+    _refused(["eval", "--policy", str(fake), "--episodes", "1"], "fake")  # no sidecar
+    (tmp_path / "fake.json").write_text('{"format_version": 1, "state": {}}')
+    _refused(["eval", "--policy", str(fake), "--episodes", "1"], "not a readable colson checkpoint")
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    _refused(["eval", "--policy", "orca", "--episodes", "1", "--json", str(afile / "x.json")],
+             "--json", "is a file, not a folder")
+    _refused(["run", "--episodes", "1", "--out", str(afile / "sub")], "--out", "is a file, not a folder")
+    _refused(["render", "--policy", "orca", "--out", str(afile / "x.png")], "--out", "is a file")
+    m = tmp_path / "m.json"
+    _refused(["eval", "--policy", "orca", "--episodes", "1", "--json", str(m), "--render", str(tmp_path / "r.txt")],
+             "--render", ".png, .svg, .pdf")
+    assert not m.exists()  # refused before the episodes ran, so nothing was written
+    _refused(["render", "--policy", "qsm-a", "--compare", "--guidance", "wall", "--out", str(tmp_path / "c.gif")],
+             "--out", ".png, .svg, .pdf")
+    _refused(["eval", "--policy", "qsm-a", "--episodes", "1", "--guidance", "wall:"], "wall:1.5")
+    _refused(["eval", "--policy", "orca", "--episodes", "1", "--scenario", "companion", "--humans", "0"],
+             "companion scenario")
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    _refused(["train", "--config", str(empty), "--out", str(tmp_path / "run")], "empty.yaml is empty")
+    _refused(["train", "--resume", str(tmp_path / "run"), "--seed", "3"], "leave out --seed")
+    _refused(["grid", str(empty), "--num-cpus", "0"], "--num-cpus")
 
 
 def test_results_carry_the_training_seed_of_the_policy(tmp_path):

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from colson.eval.metrics import CORE_KEYS, aggregate
+from colson.eval import ANIMATION_SUFFIXES, STILL_SUFFIXES
 from colson.eval.records import EpisodeRecord
 from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
 from colson.io import atomic_write_json, atomic_write_text
@@ -24,6 +25,8 @@ from colson.sim.state import SPLIT_SIZE, SPLITS, SimParams
 
 BUILTIN_POLICIES = {"orca": OrcaRobot, "constant_velocity": ConstantVelocityRobot}
 DEFAULT_POLICY = "qsm-a"
+DEFAULT_ALGO = "qsm-a"
+"""What `colson train` trains without --algo or --config."""
 
 
 @dataclass
@@ -78,12 +81,12 @@ def parse_guidance(terms) -> list[tuple[str, float]]:
 
     out = []
     for term in terms:
-        name, _, weight = str(term).partition(":")
+        name, colon, weight = str(term).partition(":")
         if name not in GUIDANCE_NAMES:
             raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)} (optionally NAME:WEIGHT); "
                              f"got {term!r}")
         try:
-            w = float(weight) if weight else 1.0
+            w = float(weight) if colon else 1.0  # 'wall:' (nothing after the colon) is an error, not weight 1
         except ValueError:
             raise ValueError(f"guidance weight must be a number, as in {name}:1.5; got {term!r}") from None
         if not (math.isfinite(w) and w >= 0):
@@ -105,7 +108,10 @@ def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 
     from colson.policy import BestOfNPolicy, GaussianPolicy, load_policy
 
     torch.set_num_threads(torch_threads)
-    policy = load_policy(name)
+    try:
+        policy = load_policy(name)
+    except FileNotFoundError as exc:  # load_policy knows the checkpoints; the rollout policies are named here
+        raise FileNotFoundError(f"{exc}; or a rollout policy: {', '.join(BUILTIN_POLICIES)}") from None
     if isinstance(policy, GaussianPolicy):
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only; {name!r} is a Gaussian policy "
@@ -201,13 +207,29 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def check_output_path(path, option: str, suffixes: tuple[str, ...] | None = None) -> Path | None:
+    """Refuse, before any work, an output path that cannot be written: a suffix outside `suffixes`, or a
+    parent that is an existing file. `option` names the path in the message (a CLI option or an argument)."""
+    if path is None:
+        return None
+    path = Path(path)
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise ValueError(f"{option} {path}: the suffix must be one of {', '.join(suffixes)}")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+            break
+    return path
+
+
 def render_record(record: EpisodeRecord, path, title: str | None = None) -> Path:
     """Trajectory picture (PNG/SVG) or animation (GIF/MP4) of one recorded episode, by the path's suffix."""
     from colson.eval import render as r
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() in (".gif", ".mp4"):
+    if path.suffix.lower() in ANIMATION_SUFFIXES:
         r.animate(record, path)
     else:
         r.render_trajectory(record, path, title=title)
@@ -241,19 +263,23 @@ def report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
     return write_report(results_dir, out_dir)
 
 
-def train(algo: str, config_path=None, seed: int = 0, episodes: int | None = None, out=None, resume_dir=None,
-          progress: bool = True) -> Path:
-    """Train QSM or QSM-A from a YAML config (or the shipped one), or resume a run folder (`episodes`: extend it)."""
+def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: int | None = None, out=None,
+          resume_dir=None, progress: bool = True) -> Path:
+    """Train a learner from a YAML config (algo None: the file's) or its shipped preset, or resume a run folder
+    (`episodes`: extend it). Returns best.safetensors, or last.safetensors when interrupted."""
     from colson import config as cfgmod
     from colson import training
 
     if resume_dir is not None:
         run = Path(resume_dir)
         return training.train(training.load_run_config(run), run, resume=True, progress=progress, extend_to=episodes)
-    cfg = cfgmod.load_train_config(algo, config_path)
+    if algo is None and config_path is None:
+        algo = DEFAULT_ALGO
+    cfg = cfgmod.load_train_config(algo, config_path)  # algo None: the config file's own
     cfg = cfgmod.with_overrides(cfg, seed=seed, episodes=episodes)
-    run = Path(out) if out else Path("runs") / f"{algo}-seed{seed}"
+    run = Path(out) if out else Path("runs") / f"{cfg.algo}-seed{seed}"
     return training.train(cfg, run, resume=False, progress=progress)
 
 
-__all__ = ["EvalSpec", "evaluate", "write_results", "format_table", "make_policy", "parse_guidance", "CORE_KEYS"]
+__all__ = ["EvalSpec", "evaluate", "write_results", "format_table", "make_policy", "parse_guidance", "CORE_KEYS",
+           "check_output_path", "STILL_SUFFIXES", "ANIMATION_SUFFIXES"]

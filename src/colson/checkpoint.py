@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
@@ -134,8 +135,11 @@ def load(path: str | os.PathLike, with_replay: bool = False):
     if meta.get("tensor_bytes") not in (None, len(blob)):
         raise CheckpointError(f"checkpoint {path} does not match its sidecar (torn or mixed write): "
                               f"{len(blob)} bytes, sidecar says {meta['tensor_bytes']}")
-    tensors = st_load(blob)
-    state = join_state(meta["state"], tensors)
+    try:
+        tensors = st_load(blob)
+        state = join_state(meta["state"], tensors)
+    except (KeyError, TypeError, ValueError, SafetensorError) as exc:
+        raise CheckpointError(f"{path} is not a readable colson checkpoint ({exc})") from None
     replay = None
     if with_replay and meta.get("has_replay"):
         rp = replay_path(path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -11,8 +12,24 @@ from colson.algos import ALGOS
 from colson.sim.state import HUMAN_MODELS, KINEMATICS, SCENARIOS, SPLITS
 
 
+# Library messages name config fields; on the command line the options are what the user typed.
+_OPTION_OF_FIELD = {"num_humans": "--humans", "first_case": "--first-case", "episodes": "--episodes",
+                    "batch_size": "--batch-size", "torch_threads": "--torch-threads", "workers": "--workers",
+                    "corridor_width": "--corridor-width", "corridor_offset": "--corridor-offset"}
+_FIELD = re.compile(r"(" + "|".join(_OPTION_OF_FIELD) + r")\b")
+# What a failing command may raise for bad input or a bad file (CheckpointError is a RuntimeError, OSError
+# covers an output path through an existing file or a folder that cannot be written).
+USER_ERRORS = (ValueError, KeyError, RuntimeError, OSError)
+
+
 def _fail(exc: Exception):
-    raise click.ClickException(str(exc)) from exc
+    message = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    if isinstance(exc, OSError) and exc.filename is not None:
+        message = f"{exc.filename}: {exc.strerror}"
+    field = _FIELD.match(message)  # "num_humans must be ..." -> "--humans (num_humans) must be ..."
+    if field:
+        message = f"{_OPTION_OF_FIELD[field.group(1)]} ({field.group(1)}){message[field.end():]}"
+    raise click.ClickException(message) from exc
 
 
 def _sim_options(f):
@@ -63,7 +80,7 @@ def main():
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Write metrics here.")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="Write one row per episode.")
 @click.option("--render", "render_path", type=click.Path(dir_okay=False), default=None,
-              help="Draw the first episode's trajectories to this PNG/SVG.")
+              help="Draw the first episode's trajectories to this PNG/SVG/PDF.")
 @click.option("--progress/--no-progress", default=True)
 def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, episodes,
              first_case, split, guidance, workers, batch_size, torch_threads, seed, method, train_seed, json_path,
@@ -72,6 +89,9 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
     from colson import api
 
     try:
+        for option, path, suffixes in (("--json", json_path, None), ("--csv", csv_path, None),
+                                       ("--render", render_path, api.STILL_SUFFIXES)):
+            api.check_output_path(path, option, suffixes)
         spec = api.EvalSpec(policy=policy or api.DEFAULT_POLICY,
                             sim=_sim_params(scenario, human_model, visible, humans, kinematics, corridor_width,
                                            corridor_offset),
@@ -83,7 +103,7 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
         api.write_results(result, records, json_path, csv_path)
         if render_path:
             api.render_record(records[0], render_path, title=f"{spec.policy}, case {records[0].case}")
-    except (ValueError, FileNotFoundError, KeyError) as exc:
+    except USER_ERRORS as exc:
         _fail(exc)
     vis = "visible" if visible else "invisible"
     click.echo(f"{spec.policy} | {scenario} | {spec.sim.num_humans} {human_model} pedestrians | robot {vis} | "
@@ -102,12 +122,12 @@ def run_cmd(out, episodes):
     from colson import api
 
     try:
+        out = api.check_output_path(Path(out) / "metrics.json", "--out").parent
         result, records = api.evaluate(api.EvalSpec(episodes=episodes), progress=True)
-        out = Path(out)
         api.write_results(result, records, out / "metrics.json", out / "episodes.csv")
         picture = api.render_record(records[0], out / "trajectory.png",
                                     title=f"{api.DEFAULT_POLICY}, test case {records[0].case}")
-    except (ValueError, FileNotFoundError) as exc:
+    except USER_ERRORS as exc:
         _fail(exc)
     click.echo(f"{api.DEFAULT_POLICY} | circle_crossing | 5 orca pedestrians | robot visible | "
                f"test cases 0..{episodes - 1}")
@@ -117,14 +137,14 @@ def run_cmd(out, episodes):
 
 @main.command("report")
 @click.argument("results_dir", type=click.Path())
-@click.option("--out", type=click.Path(file_okay=False), default=None, help="Output folder [RESULTS_DIR].")
+@click.option("--out", type=click.Path(file_okay=False), default=None, help="Output folder [RESULTS_DIR/report].")
 def report_cmd(results_dir, out):
     """Tables I-IV (Markdown and LaTeX) and figures from a folder of `colson eval --json` files."""
     from colson import api
 
     try:
         paths = api.report(Path(results_dir), Path(out) if out else None)
-    except (ValueError, FileNotFoundError) as exc:
+    except USER_ERRORS as exc:
         _fail(exc)
     for p in paths:
         click.echo(f"wrote {p}")
@@ -137,23 +157,27 @@ def report_cmd(results_dir, out):
 @click.option("--guidance", multiple=True, help="NAME[:WEIGHT]; with --compare, drawn beside the unguided run.")
 @click.option("--compare/--no-compare", default=False, help="Guided and unguided side by side.")
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--out", type=click.Path(dir_okay=False), required=True, help="PNG/SVG picture, or GIF/MP4 animation.")
+@click.option("--out", type=click.Path(dir_okay=False), required=True,
+              help="PNG/SVG/PDF picture, or GIF/MP4 animation (not with --compare).")
 def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, case,
                guidance, compare, seed, out):
     """Draw an episode's trajectories, or animate it (by the --out suffix)."""
     from colson import api
 
     try:
+        api.check_output_path(out, "--out", api.STILL_SUFFIXES if compare else
+                              api.STILL_SUFFIXES + api.ANIMATION_SUFFIXES)
         sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset)
         paths = api.render(policy or api.DEFAULT_POLICY, sim, case, tuple(guidance), compare, seed, Path(out))
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except USER_ERRORS as exc:
         _fail(exc)
     for p in paths:
         click.echo(f"wrote {p}")
 
 
 @main.command("train")
-@click.option("--algo", type=click.Choice(list(ALGOS)), default="qsm-a", show_default=True)
+@click.option("--algo", type=click.Choice(list(ALGOS)), default=None,
+              help="Learner [the --config file's, else qsm-a].")
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False), default=None,
               help="YAML TrainConfig [configs/ALGO.yaml defaults].")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -163,16 +187,24 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               help="Continue the run in this folder from its last checkpoint.")
 @click.option("--progress/--no-progress", default=True)
-def train_cmd(algo, config_path, seed, episodes, out, resume_dir, progress):
+@click.pass_context
+def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress):
     """Train a policy: Q-score matching (qsm), annealed QSM (qsm-a), or a baseline: DIPO (dipo), AWAC (awac),
     AWR (awr), BC (bc), QVPO (qvpo), QVWR (qvwr), CAWR (cawr, provisional)."""
     from colson import api
 
+    if resume_dir is not None:
+        given = [f"--{name.replace('_path', '').replace('_', '-')}" for name in ("algo", "config_path", "seed", "out")
+                 if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT]
+        if given:
+            raise click.UsageError(f"--resume continues a run with its own config; leave out {', '.join(given)} "
+                                   "(only --episodes, to extend it, and --progress apply)")
     try:
         path = api.train(algo, config_path, seed, episodes, out, resume_dir, progress)
-    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
+    except USER_ERRORS as exc:
         _fail(exc)
-    click.echo(f"run folder: {path}")
+    state = "interrupted, resume with --resume" if path.name.startswith("last.") else f"policy {path.name}"
+    click.echo(f"run folder: {path.parent} ({state})")
 
 
 @main.command("grid")
@@ -180,7 +212,7 @@ def train_cmd(algo, config_path, seed, episodes, out, resume_dir, progress):
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Results folder, one JSON per cell [results/SPEC_STEM].")
 @click.option("--local", is_flag=True, help="Run the cells one after another in this process, without Ray.")
-@click.option("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance [all].")
+@click.option("--num-cpus", type=click.IntRange(min=1), default=None, help="CPUs of the local Ray instance [all].")
 @click.option("--address", default=None, help="Ray cluster to join (auto or HOST:PORT) instead of a local one.")
 @click.option("--dry-run", is_flag=True, help="List the cells and whether each is done; run nothing.")
 def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
@@ -199,7 +231,7 @@ def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
             click.echo(f"grid: {len(g.cells)} cells -> {out}")
             return
         summary = grid.run_grid(g, out, local=local, num_cpus=num_cpus, address=address, echo=click.echo)
-    except (ValueError, FileNotFoundError) as exc:
+    except USER_ERRORS as exc:
         _fail(exc)
     click.echo(grid.format_summary(g, summary))
     if summary.failed:

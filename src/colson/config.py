@@ -153,13 +153,15 @@ def from_yaml(source: str | Path, cls):
         path = Path(source)
         if not path.is_file():
             raise FileNotFoundError(f"config file not found: {path}")
-        text = path.read_text()
+        text, where = path.read_text(), f" in {path}"
     else:
-        text = source
+        text, where = source, ""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ConfigError(f"invalid YAML: {e}") from e
+        raise ConfigError(f"invalid YAML{where}: {e}") from e
+    if data is None and where:  # an empty file is a mistake, not a request for the bare defaults
+        raise ConfigError(f"config file{where} is empty; give at least the keys that differ from the defaults")
     return from_dict(data or {}, cls)
 
 

@@ -1,10 +1,11 @@
-"""Atomic file writes (a crash or kill mid-write never leaves a truncated result or checkpoint behind) and a
-folder lock (two processes never write one run folder)."""
+"""Atomic file writes (a crash or kill mid-write never leaves a truncated result, figure or checkpoint behind)
+and a folder lock (two processes never write one run folder)."""
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import io
 import json
 import os
 import tempfile
@@ -35,6 +36,13 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 def atomic_write_json(path: str | os.PathLike, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def atomic_savefig(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
+    """A matplotlib figure, rendered in memory in the format of the path's suffix, then written atomically."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=Path(path).suffix.lstrip(".").lower(), **savefig_kwargs)
+    return atomic_write_bytes(path, buffer.getvalue())
 
 
 @contextlib.contextmanager

@@ -252,7 +252,7 @@ def load_policy(name_or_path: str | Path, seed: int = 0) -> DiffusionPolicy | Ga
         if not path.is_file():
             have = ", ".join(available_policies()) or "none yet"
             raise FileNotFoundError(f"shipped policy {key!r} is not installed ({path} missing); available: {have}. "
-                                    f"Train one with `colson train {key}` and pass its best.safetensors path.")
+                                    f"Train one with `colson train --algo {key}` and pass its best.safetensors path.")
         return policy_from_checkpoint(path, seed=seed, name=key)
     path = Path(key)
     if path.suffix != ".safetensors" or not path.is_file():

@@ -468,7 +468,8 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
                     _save_training(last_path, algo, cfg, loop, rng, env, episode_ids, recent, replay)
                     interrupted = True
                     print(f"\ninterrupted (signal {signals.received}) at {loop.episodes} episodes; "
-                          f"checkpoint written to {last_path}; continue with resume=True", file=sys.stderr)
+                          f"checkpoint written to {last_path}; continue with "
+                          f"`colson train --resume {last_path.parent}` (train(..., resume=True))", file=sys.stderr)
                     break
     finally:
         log.close()

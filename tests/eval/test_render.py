@@ -72,6 +72,7 @@ def test_animate_gif(tmp_path):
     assert out.stat().st_size > 1000
     with Image.open(out) as im:
         assert im.n_frames >= 2  # Pillow may merge identical frames, e.g. the held last one
+    assert [p.name for p in tmp_path.iterdir()] == ["anim.gif"]  # written beside it, then renamed over it
 
 
 def test_mp4_without_ffmpeg_is_a_clear_error(tmp_path, monkeypatch):

@@ -145,6 +145,9 @@ def test_missing_and_empty_directories(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ReportError, match="no \\*.json"):
         write_report(tmp_path / "empty")
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(ReportError, match="afile: is a file, not a folder of results"):
+        write_report(tmp_path / "afile")
 
 
 @pytest.mark.parametrize(
@@ -193,6 +196,7 @@ def test_nothing_to_report(tmp_path):
     dump(tmp_path, "sq.json", result(scenario="square_crossing"))
     with pytest.raises(ReportError, match="no result fills a table or figure"):
         write_report(tmp_path)
+    assert not (tmp_path / "report").exists()  # nothing written, no empty folder left behind
 
 
 def test_bad_training_log(tmp_path):

@@ -10,6 +10,7 @@ pedestrian has its own colour, as in the paper's wall-guidance figure.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,7 +22,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Polygon
 from tqdm.auto import tqdm
 
+from colson.eval import STILL_SUFFIXES
 from colson.eval.records import EpisodeRecord
+from colson.io import atomic_savefig
 from colson.sim.state import CollisionKind, Outcome
 
 ROBOT_COLOR = "gold"
@@ -31,7 +34,6 @@ OTHER_COLOR = "tab:blue"
 WALL_COLOR = "black"
 # tab10 without orange and olive, which read as the robot's gold, and without red, the target's colour.
 _PALETTE = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:gray", "tab:cyan")
-_STILL_SUFFIXES = (".png", ".svg", ".pdf")
 _ANIMATION_DPI = 80
 
 
@@ -129,8 +131,8 @@ def _draw_episode(ax, record: EpisodeRecord, time_marks: float) -> None:
 
 def _check_still(path: Path) -> Path:
     path = Path(path)
-    if path.suffix.lower() not in _STILL_SUFFIXES:
-        raise ValueError(f"{path}: suffix must be one of {', '.join(_STILL_SUFFIXES)}")
+    if path.suffix.lower() not in STILL_SUFFIXES:
+        raise ValueError(f"{path}: a picture's suffix must be one of {', '.join(STILL_SUFFIXES)}")
     path.parent.mkdir(parents=True, exist_ok=True)
     return path
 
@@ -157,7 +159,7 @@ def render_trajectory(record: EpisodeRecord, path: Path, title: str | None = Non
     # Outside the axes, so that it never hides a path.
     ax.legend(handles=_legend_handles(record), loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small",
               frameon=False)
-    fig.savefig(path, dpi=150, bbox_inches="tight")
+    atomic_savefig(fig, path, dpi=150, bbox_inches="tight")
     return path
 
 
@@ -196,7 +198,7 @@ def render_side_by_side(records: Sequence[EpisodeRecord], titles: Sequence[str],
     fig.legend(handles=list(handles.values()), loc="lower center", ncol=len(handles), fontsize="small",
                frameon=False, bbox_to_anchor=(0.5, -0.02))
     fig.tight_layout(rect=(0, 0.05, 1, 1))
-    fig.savefig(path, dpi=150, bbox_inches="tight")
+    atomic_savefig(fig, path, dpi=150, bbox_inches="tight")
     return path
 
 
@@ -294,8 +296,14 @@ def animate(record: EpisodeRecord, path: Path, fps: int = 8, progress: bool = Tr
 
     frames = list(range(record.steps + 1)) + [record.steps] * fps
     # Driving the writer directly costs one canvas draw per frame; FuncAnimation.save draws each frame twice.
-    with writer.saving(fig, str(path), dpi=_ANIMATION_DPI):
-        for t in tqdm(frames, desc=f"rendering {path.name}", unit="frame", disable=not progress):
-            draw(t)
-            writer.grab_frame()
+    # Frames go to a temporary file beside the target, renamed over it once complete (an atomic write).
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    try:
+        with writer.saving(fig, str(tmp), dpi=_ANIMATION_DPI):
+            for t in tqdm(frames, desc=f"rendering {path.name}", unit="frame", disable=not progress):
+                draw(t)
+                writer.grab_frame()
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path

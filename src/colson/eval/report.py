@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from colson.eval.social_metrics import aggregate_seeds
+from colson.io import atomic_savefig, atomic_write_text
 
 RATE_KEYS = ("success_rate", "collision_rate", "human_collision_rate", "wall_collision_rate", "timeout_rate")
 """Required metrics that are fractions in [0, 1]."""
@@ -145,7 +146,8 @@ def load_results(results_dir: Path) -> list[Result]:
     """
     results_dir = Path(results_dir)
     if not results_dir.is_dir():
-        raise ReportError(f"{results_dir}: results directory does not exist")
+        what = "is a file, not a folder of results" if results_dir.exists() else "results directory does not exist"
+        raise ReportError(f"{results_dir}: {what}")
     files = sorted(results_dir.glob("*.json"))
     if not files:
         raise ReportError(f"{results_dir}: no *.json results (write them with `colson eval --json FILE`)")
@@ -526,7 +528,8 @@ def _save(fig, out_dir: Path, stem: str) -> list[Path]:
     paths = [out_dir / f"{stem}.png", out_dir / f"{stem}.svg"]
     with rc_context({"svg.hashsalt": "colson"}):
         for p in paths:
-            fig.savefig(p, dpi=150, bbox_inches="tight", metadata={"Date": None} if p.suffix == ".svg" else None)
+            atomic_savefig(fig, p, dpi=150, bbox_inches="tight",
+                           metadata={"Date": None} if p.suffix == ".svg" else None)
     return paths
 
 
@@ -638,6 +641,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
     logs = load_training_logs(results_dir)
     tables = build_tables(results)
     out_dir = results_dir / "report" if out_dir is None else Path(out_dir)
+    created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
 
     written: list[Path] = []
@@ -646,11 +650,13 @@ def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
         md = table_markdown(table)
         for suffix, text in ((".md", md), (".tex", table_latex(table))):
             path = out_dir / f"{table.stem}{suffix}"
-            path.write_text(text)
+            atomic_write_text(path, text)
             written.append(path)
         sections.append(md)
     figures = plot_success_vs_humans(results, out_dir) + plot_training_curves(logs, out_dir)
     if not tables and not figures:
+        if created:
+            out_dir.rmdir()  # nothing was written: leave no empty folder behind
         found = sorted({(r.config.scenario, r.config.human_model, r.config.humans) for r in results})
         raise ReportError(f"{results_dir}: no result fills a table or figure (found scenario, human model, "
                           f"humans = {found}; tables need circle_crossing with {TABLE_HUMANS} humans, corridor or "
@@ -660,6 +666,6 @@ def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
         if fig.suffix == ".png":
             sections += [f"![{fig.stem}]({fig.name})", ""]
     report = out_dir / "report.md"
-    report.write_text("\n".join(sections))
+    atomic_write_text(report, "\n".join(sections))
     written.append(report)
     return written

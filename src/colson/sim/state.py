@@ -177,6 +177,9 @@ class SimParams:
         _check_choice("kinematics", self.kinematics, KINEMATICS)
         if not (isinstance(self.num_humans, int) and 0 <= self.num_humans <= 200):
             raise ValueError(f"num_humans must be an integer in 0..200; got {self.num_humans!r}")
+        if self.scenario == "companion" and self.num_humans < 1:
+            raise ValueError("num_humans must be >= 1 in the companion scenario (pedestrian 0 is the target); "
+                             f"got {self.num_humans}")
         if not isinstance(self.robot_visible, bool):
             raise ValueError(f"robot_visible must be true or false; got {self.robot_visible!r}")
         _check_positive(self, ("dt", "time_limit", "circle_radius", "square_width", "corridor_width",
