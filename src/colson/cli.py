@@ -122,7 +122,7 @@ def run_cmd(out, episodes):
     from colson import api
 
     try:
-        out = api.check_output_path(Path(out) / "metrics.json", "--out").parent
+        out = api.check_output_path(out, "--out")  # click refuses --out as an existing file itself
         result, records = api.evaluate(api.EvalSpec(episodes=episodes), progress=True)
         api.write_results(result, records, out / "metrics.json", out / "episodes.csv")
         picture = api.render_record(records[0], out / "trajectory.png",
@@ -194,7 +194,8 @@ def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress)
     from colson import api
 
     if resume_dir is not None:
-        given = [f"--{name.replace('_path', '').replace('_', '-')}" for name in ("algo", "config_path", "seed", "out")
+        options = {"algo": "--algo", "config_path": "--config", "seed": "--seed", "out": "--out"}
+        given = [option for name, option in options.items()
                  if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT]
         if given:
             raise click.UsageError(f"--resume continues a run with its own config; leave out {', '.join(given)} "
