@@ -192,6 +192,7 @@ def _choices(key: str, values: list, allowed: tuple[str, ...]) -> list:
 def _method(entry) -> tuple[str, str]:
     """A methods entry -> (display name, policy)."""
     from colson import api
+    from colson.policy import SHIPPED
 
     if isinstance(entry, dict):
         unknown = sorted(set(entry) - set(METHOD_KEYS))
@@ -203,13 +204,16 @@ def _method(entry) -> tuple[str, str]:
         policy, method = entry, None
     if not (isinstance(policy, str) and policy):
         raise GridError(f"a method's policy must be a non-empty string; got {policy!r}")
+    # Checked here, not when a cell runs: a misspelt name would otherwise fail every one of its cells.
+    named = (*api.BUILTIN_POLICIES, *SHIPPED)
+    if policy not in named and not policy.endswith(".safetensors"):
+        raise GridError(f"a method's policy must be one of {', '.join(named)} or a checkpoint path ending in "
+                        f".safetensors; got {policy!r}")
     if method is None:
-        if "/" in policy or policy.endswith(".safetensors"):
+        if policy not in named:
             raise GridError(f"the checkpoint path {policy!r} needs a display name: "
                             f"{{method: NAME, policy: {policy!r}}}")
         method = policy
-    if policy in api.BUILTIN_POLICIES and "{seed}" in policy:
-        raise GridError(f"{policy!r}: built-in policies take no {{seed}}")
     return str(method), policy
 
 
