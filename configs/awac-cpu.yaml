@@ -13,8 +13,8 @@ sim:
   time_limit: 30.0
   circle_radius: 4.0
   square_width: 20.0
-  corridor_width: 5.0
-  corridor_offset: 1.6
+  corridor_width: 6.0
+  corridor_offset: 1.5
   corridor_length: 12.0
   robot_radius: 0.3
   human_radius: 0.3

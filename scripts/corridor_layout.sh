@@ -4,6 +4,9 @@
 # right-hand wall (corridor_offset = WIDTH / 2 - robot radius - CLEARANCE). Rule: the widest hallway on the
 # grid in which some clearance of at least 0.5 m leaves the unguided policy at most 10% success on EPISODES
 # val cases (the challenge Table III asks for; default 100), and at that width the largest such clearance.
+# Widths stop at 6 m: a policy whose unguided failure depends on the clearance alone (the shipped one fails in
+# every width from 4.5 to 8 m at the same clearances) would push the width without limit. Clearances run on
+# until the unguided policy passes: a choice at the grid's largest clearance is flagged, the grid is to be extended.
 # The ORCA robot, which sees the walls, runs beside it to show each layout is passable. One line per layout
 # and policy.
 #   bash scripts/corridor_layout.sh [POLICY] [WIDTHS] [CLEARANCES]
@@ -11,7 +14,7 @@
 set -euo pipefail
 policy=${1:-qsm-a}
 widths=${2:-"4.5 5.0 5.5 6.0"}
-clearances=${3:-"0.5 0.6 0.7 0.8"}
+clearances=${3:-"0.5 0.6 0.7 0.8 1.0 1.2 1.5"}
 [ -n "${OFFSET:-}" ] && clearances=-  # one pass per width at the given offset
 tmp=$(mktemp -d)
 for width in $widths; do
@@ -34,6 +37,8 @@ ok = [(float(w), float(c), o) for w, c, o, s in rows if float(c) >= 0.5 and floa
 if ok:
     w, c, o = max(ok)
     print(f"chosen: --corridor-width {w:g} --corridor-offset {o} (clearance {c:g} m)")
+    if c == max(float(r[1]) for r in rows):
+        print("note: the largest clearance on the grid; extend CLEARANCES, the rule's choice may lie beyond it")
 else:
     print("chosen: none (no layout on the grid meets the rule)")
 PY

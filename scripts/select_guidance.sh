@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Choose the guidance weights on the val split (EPISODES cases, default 100, disjoint from the 500 test cases):
 # one line per weight with success, pedestrian and wall collisions (corridor) or success and Frechet distance
-# (companion). A weight list of "-" skips that scenario.
+# (companion). A weight list of "-" skips that scenario. The rule (docs/DESIGN.md, "Weights"): wall, the highest
+# success, ties to the lighter weight; companion, the shortest Frechet distance among weights with success >= 92%.
 #   bash scripts/select_guidance.sh [POLICY] [WALL_WEIGHTS] [COMPANION_WEIGHTS]
 # CORRIDOR_WIDTH=M and CORRIDOR_OFFSET=M evaluate the corridor at that width and route offset instead of
 # SimParams.corridor_width and corridor_offset.

@@ -68,9 +68,9 @@ def test_corridor_and_companion_layout():
     e = generate(p, "test", 0)
     assert (np.abs(e.human_pos[:, 0]) < p.corridor_width / 2).all() and (e.human_pos[:, 1] > 0).all()
     assert (e.human_goal[:, 1] < -p.corridor_length / 2).all()  # they walk out of the far end, not park inside
-    # The route keeps right: start and goal corridor_offset right of the centre line, 0.6 m clear of the wall.
+    # The route keeps right: start and goal corridor_offset right of the centre line, 1.2 m clear of the wall.
     assert e.robot_pos[0] == e.robot_goal[0] == p.corridor_offset > 0
-    assert p.corridor_width / 2 - p.corridor_offset - p.robot_radius == pytest.approx(0.6)
+    assert p.corridor_width / 2 - p.corridor_offset - p.robot_radius == pytest.approx(1.2)
     centred = generate(p.replace(corridor_offset=0.0), "test", 0)
     assert centred.robot_pos[0] == 0.0 and np.array_equal(centred.human_pos, e.human_pos)  # same pedestrians
     sides = []
