@@ -35,7 +35,13 @@ def test_bad_arguments_exit_nonzero_with_clear_message():
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--human-model", "rvo"])
     assert r.exit_code != 0 and "orca" in r.output and "sf" in r.output
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--episodes", "600"])
-    assert r.exit_code != 0 and "500 cases" in r.output
+    assert r.exit_code != 0 and "--episodes (episodes) must be at most 500 (split 'test' has 500 cases)" in r.output
+    r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--first-case", "490", "--episodes", "20"])
+    assert r.exit_code != 0 and "at most 10 (cases 490..499 of split 'test'); got 20" in r.output
+    r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--first-case", "500"])
+    assert r.exit_code != 0 and "--first-case (first_case) must be an integer from 0 to 499" in r.output
+    r = CliRunner().invoke(main, ["run", "--episodes", "501"])  # run has no --first-case to name
+    assert r.exit_code != 0 and "--episodes (episodes) must be at most 500" in r.output
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--humans", "-1"])
     assert r.exit_code != 0 and "--humans (num_humans) must be" in r.output
     r = CliRunner().invoke(main, ["eval", "--policy", "orca", "--guidance", "wall"])

@@ -63,9 +63,14 @@ class EvalSpec:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {self.split!r}")
         if not (isinstance(self.episodes, int) and self.episodes >= 1):
             raise ValueError(f"episodes must be an integer >= 1; got {self.episodes!r}")
-        if not (0 <= self.first_case and self.first_case + self.episodes <= SPLIT_SIZE[self.split]):
-            raise ValueError(f"first_case + episodes must stay within the {SPLIT_SIZE[self.split]} cases of split "
-                             f"{self.split!r}; got first_case={self.first_case}, episodes={self.episodes}")
+        size = SPLIT_SIZE[self.split]
+        if not (isinstance(self.first_case, int) and 0 <= self.first_case < size):
+            raise ValueError(f"first_case must be an integer from 0 to {size - 1} (split {self.split!r} has {size} "
+                             f"cases); got {self.first_case!r}")
+        if self.first_case + self.episodes > size:  # named by episodes: `colson run` has no --first-case
+            left = (f"cases {self.first_case}..{size - 1} of split {self.split!r}" if self.first_case
+                    else f"split {self.split!r} has {size} cases")
+            raise ValueError(f"episodes must be at most {size - self.first_case} ({left}); got {self.episodes}")
         if not (isinstance(self.workers, int) and self.workers >= 1):
             raise ValueError(f"workers must be an integer >= 1; got {self.workers!r}")
         if not (isinstance(self.torch_threads, int) and self.torch_threads >= 1):
