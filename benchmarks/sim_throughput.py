@@ -127,7 +127,8 @@ def main() -> None:
             if hm == "orca" and "constant_velocity" in args.robot:
                 baseline = bench_crowdnav_style(params, args.seconds)
                 if baseline:
-                    print(f"baseline crowdnav-style N={n:<2} orca: {baseline:>12,.0f} env steps/s (1 env, Python + RVO2)")
+                    print(f"baseline crowdnav-style N={n:<2} orca: {baseline:>12,.0f} env steps/s "
+                          "(1 env, Python + RVO2)")
             for robot in args.robot:
                 for b in args.batch:
                     sps = bench_batched(params, b, robot, args.seconds)

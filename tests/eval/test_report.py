@@ -128,7 +128,8 @@ def test_success_figure_and_training_curves(tmp_path):
             assert stem + suffix in names
             assert (tmp_path / "out" / (stem + suffix)).stat().st_size > 1000
     assert "fig_success_vs_humans_sf.png" not in names
-    assert "![fig_success_vs_humans_orca](fig_success_vs_humans_orca.png)" in (tmp_path / "out" / "report.md").read_text()
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "![fig_success_vs_humans_orca](fig_success_vs_humans_orca.png)" in report
     # the same results give the same files, byte for byte (no date, fixed SVG ids)
     again = write_report(d, tmp_path / "again")
     assert [p.name for p in again] == [p.name for p in written]

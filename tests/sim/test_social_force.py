@@ -216,8 +216,8 @@ def test_wrapper_rejects_aliased_out():
 def test_constants_match_package():
     tau, u0, v0, sigma, cap, cos_fov, oov, h, wall_u0, wall_range = sf_constants(PARAMS)
     assert (tau, u0, v0, sigma, cap, oov, h) == (0.5, 1.0, 10.0, 0.3, 1.3, 0.5, 1e-3)
-    # The package's np.cos(200.0 / 2.0 / 180.0 * np.pi). The reference documentation prints -0.17364817766693033, the double
-    # nearest cos(100 deg) itself, one ulp away from what that expression gives.
+    # The package's np.cos(200.0 / 2.0 / 180.0 * np.pi). The reference documentation prints -0.17364817766693033,
+    # the double nearest cos(100 deg) itself, one ulp away from what that expression gives.
     assert cos_fov == -0.1736481776669303
     assert abs(cos_fov - -0.17364817766693033) <= math.ulp(cos_fov)
     assert (wall_u0, wall_range) == (10.0, 0.2)

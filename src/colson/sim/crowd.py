@@ -74,7 +74,8 @@ class Crowd:
             robot_pos=np.zeros((B, 2)), robot_vel=np.zeros((B, 2)),
             robot_theta=np.full(B, math.pi / 2), robot_goal=np.zeros((B, 2)),
             human_pos=np.zeros((B, N, 2)), human_vel=np.zeros((B, N, 2)), human_goal=np.zeros((B, N, 2)),
-            human_mask=np.zeros((B, N), bool), human_speed=np.zeros((B, N)), time=np.zeros(B), case=np.asarray(cases, np.int64).copy(),
+            human_mask=np.zeros((B, N), bool), human_speed=np.zeros((B, N)), time=np.zeros(B),
+            case=np.asarray(cases, np.int64).copy(),
             target=np.full(B, -1, np.int64), target_prev_pos=np.full((B, 2), np.nan))
         for b, e in enumerate(episodes):
             write_episode(state, b, e)

@@ -212,11 +212,12 @@ def human_velocities_parallel(human_pos, human_vel, human_goal, human_mask, robo
     B = human_pos.shape[0]
     chunks = max(1, min(B, num_chunks))
     for c in numba.prange(chunks):
-        _human_velocities_rows(c * B // chunks, (c + 1) * B // chunks, human_pos, human_vel, human_goal, human_mask, robot_pos, robot_vel,
-                               robot_goal, robot_visible, use_sf, human_radius, robot_radius, human_speed, radius_margin,
-                               neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, obst_point, obst_dir,
-                               obst_next, obst_prev, obst_convex, obst_tree, segments, sf_tau, sf_u0, sf_v0, sf_sigma,
-                               sf_cap, sf_cos_half_fov, sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, out)
+        _human_velocities_rows(c * B // chunks, (c + 1) * B // chunks, human_pos, human_vel, human_goal, human_mask,
+                               robot_pos, robot_vel, robot_goal, robot_visible, use_sf, human_radius, robot_radius,
+                               human_speed, radius_margin, neighbor_dist, max_neighbors, time_horizon,
+                               time_horizon_obst, dt, obst_point, obst_dir, obst_next, obst_prev, obst_convex,
+                               obst_tree, segments, sf_tau, sf_u0, sf_v0, sf_sigma, sf_cap, sf_cos_half_fov,
+                               sf_out_weight, sf_h, sf_wall_u0, sf_wall_range, out)
 
 
 @njit(cache=True)

@@ -90,8 +90,8 @@ def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, co
     """New velocities of the first n agents after one social-force step (module docstring, steps 1-7).
 
     Callable from other njit kernels: the crowd simulator calls it once per environment with the humans first
-    and the robot appended last when it is visible, then discards the robot's row (as RGL's CentralizedSocialForce does). It
-    allocates nothing and reads only the step's initial state, so `out` must not alias `pos`, `vel` or `goal`.
+    and the robot appended last when it is visible, then discards the robot's row (as RGL's CentralizedSocialForce
+    does). It allocates nothing and reads only the step's initial state, so `out` must not alias `pos`, `vel` or `goal`.
 
     Two guards leave the reference path untouched. An agent exactly at its goal gets e = 0 rather than NaN
     (NaN would spread to every agent through the ellipse and the field of view), so it relaxes to rest and
