@@ -196,6 +196,17 @@ def test_local_cli_grid_writes_results_resumes_and_feeds_report(tmp_path):
     assert res.exit_code == 0, res.output
 
 
+def test_a_grid_over_sampling_seeds_of_a_shipped_policy_feeds_report(tmp_path):
+    spec = tmp_path / "sampling.yaml"
+    spec.write_text(yaml.safe_dump({"methods": ["qsm-a"], "seeds": [0, 1], "episodes": 2}))
+    out = tmp_path / "out"
+    res = CliRunner().invoke(main, ["grid", str(spec), "--out", str(out), "--local"])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(main, ["report", str(out)])  # both runs carry the checkpoint's own training seed
+    assert res.exit_code == 0, res.output
+    assert "sampling seeds 0, 1 pooled" in (out / "report" / "table1_orca_circle.md").read_text()
+
+
 def test_cell_result_equals_colson_eval(tmp_path):
     cell = grid.parse_grid(TWO_ORCA_CELLS).cells[1]
     out = tmp_path / "eval.json"

@@ -193,6 +193,29 @@ def test_duplicate_seed_in_one_cell(tmp_path):
         write_report(tmp_path)
 
 
+def test_sampling_repeats_of_a_seed_are_pooled_before_the_spread_over_seeds(tmp_path):
+    def run(seed, eval_seed, success, time, episodes=500):
+        r = result("QSM-A", seed=seed, success_rate=success, collision_rate=1 - success,
+                   human_collision_rate=1 - success, nav_time=time, episodes=episodes)
+        r["config"].update(eval_seed=eval_seed, episodes=episodes)
+        r["config"]["command"] += f" --sampling {eval_seed}"
+        return r
+
+    # Seed 1 sampled twice (the second on 100 cases, no success, so its time counts for nothing), seed 2 once.
+    dump(tmp_path, "s1e0.json", run(1, 0, 0.9, 10.0))
+    dump(tmp_path, "s1e1.json", run(1, 1, 0.0, None, episodes=100))
+    dump(tmp_path, "s2e0.json", run(2, 0, 0.6, 12.0))
+    write_report(tmp_path)
+    t1 = (tmp_path / "report" / "table1_orca_circle.md").read_text()
+    # seed 1: success (0.9 * 500 + 0 * 100) / 600 = 75%, time 10.0; seed 2: 60%, 12.0 -> 67.50 ± 7.50, 11.00 ± 1.00
+    assert "| 67.50 ± 7.50 |" in t1 and "| 11.00 ± 1.00 |" in t1
+    assert "QSM-A, visible: seeds 1, 2, sampling seeds 0, 1 pooled" in t1
+    assert t1.count("--sampling") == 3  # every run's command is listed
+    dump(tmp_path, "dup.json", run(2, 0, 0.7, 12.0))
+    with pytest.raises(ReportError, match="are both QSM-A \\(visible\\), seed 2, sampling seed 0"):
+        write_report(tmp_path)
+
+
 def test_nothing_to_report(tmp_path):
     dump(tmp_path, "sq.json", result(scenario="square_crossing"))
     with pytest.raises(ReportError, match="no result fills a table or figure"):

@@ -3,7 +3,10 @@
 Each ``*.json`` file at the top level of the results directory is one evaluation run: aggregated metrics at
 the top level (rates as fractions) and a ``config`` object saying which cell of which table the run fills.
 Runs that differ only in ``config.seed`` are the seeds of one cell and are reduced to mean ± population std
-(:func:`colson.eval.social_metrics.aggregate_seeds`). What is written, to ``results_dir/report`` unless told
+(:func:`colson.eval.social_metrics.aggregate_seeds`). Runs of one training seed that differ in ``config.eval_seed``
+(the sampling seed, e.g. a grid over seeds of one fixed policy) are repeats: they are pooled into that seed's
+value first (rates and metrics weighted by episodes, exec. time by successful episodes), so the ± stays a spread
+over training seeds. What is written, to ``results_dir/report`` unless told
 otherwise:
 
 - Table I / II (circle crossing, 5 ORCA / social-force pedestrians): methods by visible and invisible
@@ -70,6 +73,8 @@ class RunConfig:
     first_case: int
     command: str | None
     """The exact command line, quoted under each table (null when it was not recorded)."""
+    eval_seed: int = 0
+    """Sampling seed (`colson eval --seed`); optional in the file, 0 where absent."""
 
 
 @dataclass(frozen=True)
@@ -133,8 +138,12 @@ def _validate(path: Path, obj) -> Result:
     for key, (expected, ok) in _CONFIG_CHECKS.items():
         if not ok(config[key]):
             raise ReportError(f"{path}: config '{key}' must be {expected}; got {config[key]!r}")
+    eval_seed = config.get("eval_seed", 0)
+    if not _is_int(eval_seed):
+        raise ReportError(f"{path}: config 'eval_seed' must be an integer; got {eval_seed!r}")
     metrics = {k: v for k, v in obj.items() if k != "config"}
-    return Result(path=path, metrics=metrics, config=RunConfig(**{k: config[k] for k in _CONFIG_CHECKS}))
+    return Result(path=path, metrics=metrics,
+                  config=RunConfig(**{k: config[k] for k in _CONFIG_CHECKS}, eval_seed=eval_seed))
 
 
 def load_results(results_dir: Path) -> list[Result]:
@@ -248,7 +257,10 @@ FD = Column("frechet_distance", "FD [m] ↓", r"FD [m] $\downarrow$", 1.0, 2, "m
 @dataclass
 class Cell:
     results: list[Result]
+    """One per training seed, its sampling repeats pooled (`_pool_repeats`)."""
     stats: dict[str, tuple[float, float]]
+    runs: list[Result]
+    """Every file behind the cell, for the provenance lines."""
 
 
 @dataclass
@@ -282,16 +294,41 @@ def _is_reference(result: Result) -> bool:
     return _norm(result.config.policy) == "orca" or "reference" in result.config.method.lower()
 
 
+def _pool_repeats(runs: list[Result]) -> Result:
+    """One training seed's runs under several sampling seeds -> one result: every numeric metric weighted by
+    episodes (exact for rates on equal case sets), exec. time by successful episodes (exact: it is a mean over
+    them; None where no run has a success); a metric that is None in any run is None (as NaN in the seed mean)."""
+    if len(runs) == 1:
+        return runs[0]
+    episodes = np.array([r.metrics["episodes"] for r in runs], float)
+    metrics: dict = {"episodes": int(episodes.sum())}
+    for key in runs[0].metrics:
+        values = [r.metrics.get(key) for r in runs]
+        if key == "episodes" or not all(v is None or _is_number(v) for v in values):
+            continue
+        if key == "nav_time":
+            won = [(v, n * r.metrics["success_rate"]) for v, n, r in zip(values, episodes, runs)
+                   if v is not None and r.metrics["success_rate"] > 0]
+            metrics[key] = float(np.average([v for v, _ in won], weights=[w for _, w in won])) if won else None
+        elif any(v is None for v in values):
+            metrics[key] = None
+        else:
+            metrics[key] = float(np.average(values, weights=episodes))
+    return Result(path=runs[0].path, metrics=metrics, config=runs[0].config)
+
+
 def _make_cell(results: list[Result], where: str) -> Cell:
-    by_seed: dict = {}
+    by_seed: dict = defaultdict(dict)  # training seed -> {sampling seed: run}
     for r in results:
-        seed = r.config.seed
-        if seed in by_seed:
-            raise ReportError(f"{by_seed[seed].path} and {r.path} are both {where}, seed {seed}; "
-                              "keep one, or give them different seeds")
-        by_seed[seed] = r
-    ordered = sorted(results, key=lambda r: (r.config.seed is None, r.config.seed or 0, r.path.name))
-    return Cell(ordered, aggregate_seeds([r.metrics for r in ordered]))
+        seed, sampling = r.config.seed, r.config.eval_seed
+        if sampling in by_seed[seed]:
+            raise ReportError(f"{by_seed[seed][sampling].path} and {r.path} are both {where}, seed {seed}, "
+                              f"sampling seed {sampling}; keep one, or give them different seeds")
+        by_seed[seed][sampling] = r
+    order = sorted(by_seed, key=lambda s: (s is None, s or 0))
+    runs = [by_seed[s][e] for s in order for e in sorted(by_seed[s])]
+    pooled = [_pool_repeats([by_seed[s][e] for e in sorted(by_seed[s])]) for s in order]
+    return Cell(pooled, aggregate_seeds([r.metrics for r in pooled]), runs)
 
 
 def _circle_table(results: list[Result], model: str, number: int) -> Table | None:
@@ -437,10 +474,13 @@ def _provenance(table: Table) -> list[str]:
             seeds = [r.config.seed for r in cell.results]
             seed_text = "no seed" if seeds == [None] else "seeds " + ", ".join(
                 "none" if s is None else str(s) for s in seeds)
-            cases = sorted({(r.config.first_case, r.config.episodes) for r in cell.results})
+            if len(cell.runs) > len(cell.results):
+                sampling = sorted({r.config.eval_seed for r in cell.runs})
+                seed_text += f", sampling seeds {', '.join(map(str, sampling))} pooled"
+            cases = sorted({(r.config.first_case, r.config.episodes) for r in cell.runs})
             span = "; ".join(f"cases {a}..{a + n - 1}" for a, n in cases)
             lines.append(f"{where}: {seed_text} ({span})")
-            lines.extend(f"    {r.config.command or f'(command not recorded; {r.path.name})'}" for r in cell.results)
+            lines.extend(f"    {r.config.command or f'(command not recorded; {r.path.name})'}" for r in cell.runs)
     return lines
 
 
