@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from colson.eval.metrics import CORE_KEYS, aggregate
 from colson.eval import ANIMATION_SUFFIXES, STILL_SUFFIXES
+from colson.eval.metrics import CORE_KEYS, aggregate
 from colson.eval.records import EpisodeRecord
 from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
 from colson.io import atomic_write_json, atomic_write_text

@@ -192,7 +192,7 @@ def _choices(key: str, values: list, allowed: tuple[str, ...]) -> list:
 def _method(entry) -> tuple[str, str]:
     """A methods entry -> (display name, policy)."""
     from colson import api
-    from colson.policy import SHIPPED
+    from colson.pretrained import SHIPPED
 
     if isinstance(entry, dict):
         unknown = sorted(set(entry) - set(METHOD_KEYS))

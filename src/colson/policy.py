@@ -27,10 +27,9 @@ from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
 from colson.nets.gaussian import GaussianActor
 from colson.nets.schedule import GuidanceTerm
+from colson.pretrained import PRETRAINED_DIR, SHIPPED
 from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
 
-PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
-SHIPPED = {"qsm-a": "qsm-a.safetensors", "qsm": "qsm.safetensors"}
 
 
 class _TrainedPolicy:
