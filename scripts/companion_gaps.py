@@ -28,7 +28,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
     for w in args.weights:
-        spec = api.EvalSpec(policy=args.policy, sim=SimParams(scenario="companion"), episodes=args.episodes,
+        spec = api.EvalSpec(policy=args.policy, sim=SimParams.for_scenario("companion"), episodes=args.episodes,
                             split=args.split, workers=args.workers, guidance=(f"companion:{w:g}",) if w else ())
         result, records = api.evaluate(spec)
         fd = np.array([companion_frechet(r) for r in records])

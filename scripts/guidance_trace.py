@@ -31,7 +31,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", default="qsm-a")
     parser.add_argument("--scenario", default="corridor")
-    parser.add_argument("--humans", type=int, default=3)
+    parser.add_argument("--humans", type=int, default=None, help="default: the scenario's crowd")
     parser.add_argument("--corridor-width", type=float, default=SimParams.corridor_width, help="metres")
     parser.add_argument("--corridor-offset", type=float, default=SimParams.corridor_offset, help="metres")
     parser.add_argument("--guidance", nargs="+", default=["wall:100"], help="NAME[:WEIGHT] terms")
@@ -44,8 +44,8 @@ def main() -> None:
 
     torch.set_num_threads(1)
     policy = load_policy(args.policy)
-    params = SimParams(scenario=args.scenario, num_humans=args.humans, corridor_width=args.corridor_width,
-                       corridor_offset=args.corridor_offset)
+    params = SimParams.for_scenario(args.scenario, args.humans, corridor_width=args.corridor_width,
+                                    corridor_offset=args.corridor_offset)
     terms = api.parse_guidance(args.guidance)
     env = BatchedCrowdEnv(params, 1, split=args.split, first_case=args.case)
     obs = env.reset()

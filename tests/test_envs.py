@@ -5,6 +5,8 @@ from gymnasium.utils.env_checker import check_env
 
 import colson.envs  # noqa: F401  (registers the environments)
 from colson.envs import ENV_IDS
+from colson.grid import parse_grid
+from colson.sim.state import SCENARIO_HUMANS
 
 
 @pytest.mark.parametrize("env_id", list(ENV_IDS.values()))
@@ -32,3 +34,9 @@ def test_corridor_info_has_wall_point():
     assert np.isfinite(info["wall_point"]).all()
     with pytest.raises(ValueError, match="split"):
         env.reset(options={"split": "dev"})
+
+
+def test_gym_ids_and_grid_play_the_scenario_crowd():
+    assert gym.make("colson/Corridor-v0").unwrapped.params.num_humans == SCENARIO_HUMANS["corridor"] == 3
+    cells = parse_grid({"methods": ["orca"], "scenarios": ["corridor", "companion"]}).cells
+    assert sorted((c.scenario, c.humans) for c in cells) == [("companion", 5), ("corridor", 3)]

@@ -51,11 +51,10 @@ def _sim_options(f):
 def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width=None, corridor_offset=None):
     from colson.sim.state import SimParams
 
-    default_humans = {"corridor": 3}.get(scenario, 5)
     extra = {k: v for k, v in (("corridor_width", corridor_width), ("corridor_offset", corridor_offset))
              if v is not None}
-    return SimParams(scenario=scenario, human_model=human_model, robot_visible=visible,
-                     num_humans=default_humans if humans is None else humans, kinematics=kinematics, **extra)
+    return SimParams.for_scenario(scenario, humans, human_model=human_model, robot_visible=visible,
+                                  kinematics=kinematics, **extra)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

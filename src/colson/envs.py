@@ -100,8 +100,7 @@ class CrowdNavEnv(gym.Env):
 
 def _make(scenario: str):
     def factory(**kwargs):
-        defaults = {"corridor": {"num_humans": 3}}.get(scenario, {})
-        return CrowdNavEnv(SimParams(scenario=scenario, **{**defaults, **kwargs}))
+        return CrowdNavEnv(SimParams.for_scenario(scenario, **kwargs))
 
     return factory
 

@@ -53,7 +53,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from colson.io import atomic_write_json, atomic_write_text
-from colson.sim.state import HUMAN_MODELS, SCENARIOS, SPLITS, SimParams
+from colson.sim.state import HUMAN_MODELS, SCENARIO_HUMANS, SCENARIOS, SPLITS, SimParams
 
 MODES = ("eval", "train")
 EVAL_KEYS = ("mode", "methods", "seeds", "human_models", "visibility", "humans", "scenarios", "guidance",
@@ -325,7 +325,7 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
             continue  # deterministic and unguidable: one cell covers every seed
         cell = Cell(mode="eval", method=method, policy=policy.replace("{seed}", str(seed)),
                     seed=seed if "{seed}" in policy else None, scenario=scenario, human_model=model, visible=visible,
-                    humans=({"corridor": 3}.get(scenario, 5) if n is None else n), guidance=guidance,
+                    humans=(SCENARIO_HUMANS[scenario] if n is None else n), guidance=guidance,
                     episodes=episodes, first_case=first_case, split=split,
                     eval_seed=seed if eval_seed is None else eval_seed)
         try:

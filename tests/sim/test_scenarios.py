@@ -93,3 +93,12 @@ def test_bad_parameters_name_the_field():
     SimParams(scenario="circle_crossing", corridor_width=3.25, corridor_offset=1.6)  # no corridor, no check
     with pytest.raises(ValueError, match="human_model must be one of orca, sf"):
         SimParams(human_model="rvo")
+
+
+def test_for_scenario_gives_each_scenario_its_own_crowd():
+    assert SimParams.for_scenario("corridor").num_humans == 3  # Table III's three pedestrians
+    assert SimParams.for_scenario("companion").num_humans == 5
+    assert SimParams.for_scenario("corridor", 7, robot_visible=False) == SimParams(scenario="corridor", num_humans=7,
+                                                                                   robot_visible=False)
+    with pytest.raises(ValueError, match="scenario must be one of circle_crossing"):
+        SimParams.for_scenario("maze")

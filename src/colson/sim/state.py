@@ -17,6 +17,9 @@ SCENARIOS = ("circle_crossing", "square_crossing", "corridor", "companion")
 HUMAN_MODELS = ("orca", "sf")
 KINEMATICS = ("holonomic", "unicycle")
 SPLITS = ("train", "val", "test")
+SCENARIO_HUMANS = {"circle_crossing": 5, "square_crossing": 5, "corridor": 3, "companion": 5}
+"""The crowd each scenario is played with unless told otherwise (`SimParams.for_scenario`): the paper's Table III
+hallway has three pedestrians coming towards the robot, the companion task one target among five."""
 
 # CrowdNav seeds: test case i uses RandomState(1000 + i); val uses 0.., train 2000... We keep test and val
 # exactly there and move train far away so the three ranges never overlap (CrowdNav's train range does
@@ -117,7 +120,7 @@ class SimParams:
     scenario: str = "circle_crossing"
     """One of circle_crossing, square_crossing, corridor, companion."""
     num_humans: int = 5
-    """Pedestrians per episode (corridor: 3, companion: 5 unless set)."""
+    """Pedestrians per episode; `for_scenario` takes the scenario's own (SCENARIO_HUMANS) when not given."""
     human_model: str = "orca"
     """Pedestrian policy: orca or sf (social force)."""
     robot_visible: bool = True
@@ -199,6 +202,14 @@ class SimParams:
     def discount(self) -> float:
         """Per-step discount gamma ** (dt * v_pref) (0.9 ** 0.25 = 0.974 by default)."""
         return self.gamma ** (self.dt * self.robot_v_pref)
+
+    @classmethod
+    def for_scenario(cls, scenario: str, num_humans: int | None = None, **changes) -> "SimParams":
+        """The scenario with its own crowd size unless num_humans is given: what the CLI, the gymnasium ids
+        and the grid evaluate, so a script gets the hallway of Table III and not a five-pedestrian one."""
+        _check_choice("scenario", scenario, SCENARIOS)
+        n = SCENARIO_HUMANS[scenario] if num_humans is None else num_humans
+        return cls(scenario=scenario, num_humans=n, **changes)
 
     def replace(self, **changes) -> "SimParams":
         values = {f.name: getattr(self, f.name) for f in fields(self)}
