@@ -5,7 +5,8 @@
 # success, ties to the lighter weight; companion, the shortest Frechet distance among weights with success >= 92%.
 #   bash scripts/select_guidance.sh [POLICY] [WALL_WEIGHTS] [COMPANION_WEIGHTS]
 # CORRIDOR_WIDTH=M and CORRIDOR_OFFSET=M evaluate the corridor at that width and route offset instead of
-# SimParams.corridor_width and corridor_offset.
+# SimParams.corridor_width and corridor_offset. For composed guidance, COMPANION_SCENARIO=corridor_companion
+# sweeps the companion weight in that scenario and WITH="wall:300" adds fixed terms to every companion row.
 set -euo pipefail
 policy=${1:-qsm-a}
 walls=${2:-"0 1 10 30 100 300"}
@@ -24,8 +25,11 @@ for w in $walls; do
   show "$tmp/w.json" "corridor wall:$w" success_rate human_collision_rate wall_collision_rate nav_time
 done
 for w in $companions; do
-  colson eval --policy "$policy" --scenario companion --split val --episodes "$episodes" --workers "${WORKERS:-1}" --guidance "companion:$w" \
-    --no-progress --json "$tmp/c.json" > /dev/null
-  show "$tmp/c.json" "companion companion:$w" success_rate collision_rate nav_time frechet_distance
+  with=()
+  for term in ${WITH:-}; do with+=(--guidance "$term"); done
+  colson eval --policy "$policy" --scenario "${COMPANION_SCENARIO:-companion}" --split val --episodes "$episodes" \
+    --workers "${WORKERS:-1}" "${with[@]}" --guidance "companion:$w" --no-progress --json "$tmp/c.json" > /dev/null
+  show "$tmp/c.json" "${COMPANION_SCENARIO:-companion} ${WITH:-}${WITH:+ }companion:$w" success_rate collision_rate \
+    wall_collision_rate nav_time frechet_distance
 done
 rm -r "$tmp"

@@ -20,6 +20,7 @@ ENV_IDS = {
     "square_crossing": "colson/SquareCrossing-v0",
     "corridor": "colson/Corridor-v0",
     "companion": "colson/Companion-v0",
+    "corridor_companion": "colson/CorridorCompanion-v0",
 }
 
 

@@ -110,6 +110,19 @@ def test_tables_three_and_four(tmp_path):
     assert r"\begin{tabular}{lccccc}" in (tmp_path / "out" / "table4_companion.tex").read_text()
 
 
+def test_composed_guidance_table(tmp_path):
+    d = tmp_path / "r"
+    rows = {None: (0.07, 0.93, 2.4), "wall:300": (0.97, 0.016, 1.9), "wall:300 companion:50": (0.94, 0.0, 1.43)}
+    for i, (guidance, (success, col_w, fd)) in enumerate(rows.items()):
+        dump(d, f"{i}.json", result("QSM-A", seed=21, scenario="corridor_companion", humans=4, guidance=guidance,
+                                    success_rate=success, wall_collision_rate=col_w, frechet_distance=fd))
+    written = {p.name for p in write_report(d, tmp_path / "out")}
+    assert {"composed_guidance.md", "composed_guidance.tex"} <= written and "table3_corridor.md" not in written
+    md = (tmp_path / "out" / "composed_guidance.md").read_text()
+    line = next(li for li in md.splitlines() if li.startswith("| w/ guidance (wall:300 companion:50)"))
+    assert "Col-W [%]" in md and "FD [m]" in md and "**0.00 ± 0.00**" in line and "**1.43 ± 0.00**" in line
+
+
 def test_success_figure_and_training_curves(tmp_path):
     d = tmp_path / "r"
     for method in ("QSM", "DIPO"):

@@ -9,7 +9,7 @@ from colson.sim.state import Outcome, SimParams, Walls
 
 
 @pytest.mark.parametrize("scenario,n", [("circle_crossing", 5), ("square_crossing", 5), ("corridor", 3),
-                                        ("companion", 5)])
+                                        ("companion", 5), ("corridor_companion", 4)])
 @pytest.mark.parametrize("human_model", ["orca", "sf"])
 def test_check_sim_every_scenario(scenario, n, human_model):
     check_sim(SimParams(scenario=scenario, num_humans=n, human_model=human_model))
@@ -141,3 +141,13 @@ def test_companion_target_walks_at_its_own_speed():
         env.step(np.zeros((4, 2)))
         top = max(top, float(np.linalg.norm(env.state.human_vel[:, 0], axis=1).max()))
     assert 0.5 < top <= p.companion_target_speed + 1e-6
+
+
+def test_corridor_companion_observes_walls_and_target():
+    """Both guidance inputs at once: the nearest wall point and the target's previous position."""
+    env = BatchedCrowdEnv(SimParams.for_scenario("corridor_companion"), 3, split="test")
+    first = env.reset()
+    obs, *_ = env.step(np.zeros((3, 2)))
+    assert np.isfinite(obs.wall_point).all() and np.isfinite(obs.target_prev_pos).all()
+    np.testing.assert_allclose(obs.target_prev_pos, env.state.human_pos[:, 0] - env.state.human_vel[:, 0] * 0.25)
+    assert (first.wall_point[:, 0] == 3.0).all()  # the right-hand wall's face is nearest at the start

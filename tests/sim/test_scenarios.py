@@ -102,3 +102,24 @@ def test_for_scenario_gives_each_scenario_its_own_crowd():
                                                                                    robot_visible=False)
     with pytest.raises(ValueError, match="scenario must be one of circle_crossing"):
         SimParams.for_scenario("maze")
+
+
+def test_corridor_companion_is_the_corridor_with_a_target_on_the_open_side():
+    p = SimParams.for_scenario("corridor_companion")
+    assert p.num_humans == 4 and len(scenario_walls(p).polygons) == 2
+    for case in range(20):
+        e = generate(p, "test", case)
+        hallway = generate(SimParams.for_scenario("corridor"), "test", case)
+        np.testing.assert_array_equal(e.human_pos[1:], hallway.human_pos)  # the corridor case of the same seed
+        np.testing.assert_array_equal(e.human_goal[1:], hallway.human_goal)
+        np.testing.assert_array_equal(e.robot_pos, hallway.robot_pos)
+        lateral = e.human_pos[0, 0] - e.robot_pos[0]  # left of the robot, the side away from the near wall
+        assert e.target == 0 and -1.2 <= lateral <= -0.8 and abs(e.human_pos[0, 1] - e.robot_pos[1]) <= 0.2
+        assert e.human_speed[0] == p.companion_target_speed and e.human_goal[0, 1] > e.robot_goal[1] + 0.7
+    narrow = SimParams.for_scenario("corridor_companion", corridor_width=2.0, corridor_offset=0.0)
+    e = generate(narrow, "test", 0)
+    assert e.human_pos[0, 0] - narrow.human_radius >= -1.0 + 0.1 - 1e-12  # kept off the left wall
+    with pytest.raises(ValueError, match="corridor_offset must lie strictly between"):
+        SimParams.for_scenario("corridor_companion", corridor_width=3.0, corridor_offset=1.5)
+    with pytest.raises(ValueError, match="num_humans must be >= 1 in the corridor_companion scenario"):
+        SimParams.for_scenario("corridor_companion", 0)

@@ -13,6 +13,8 @@ otherwise:
   success, collision, exec. time and return, as ``table1_orca_circle.{md,tex}`` and ``table2_sf_circle``;
 - Table III (corridor): success, Col-P, Col-W, exec. time, return, without and with guidance;
 - Table IV (companion): success, collision, exec. time, return and Fréchet distance;
+- composed guidance (corridor_companion, wall and companion terms together; the paper has no such table):
+  Table III's columns and the Fréchet distance;
 - the success rate against the number of pedestrians (circle crossing, visible and invisible panels), one
   ``fig_success_vs_humans_<model>.{png,svg}`` per pedestrian model with at least two crowd sizes;
 - ``training_curves.{png,svg}`` from the ``*.csv`` training logs at the top level (success rate against
@@ -396,7 +398,7 @@ def _single_group_table(results: list[Result], scenario: str, stem: str, title: 
 
 
 def build_tables(results: list[Result]) -> list[Table]:
-    """The paper's Tables I-IV that the results can fill, in order."""
+    """The paper's Tables I-IV that the results can fill, in order, then composed guidance (no paper table)."""
     tables = [
         _circle_table(results, "orca", 1),
         _circle_table(results, "sf", 2),
@@ -408,6 +410,10 @@ def build_tables(results: list[Result]) -> list[Table]:
                             "Table IV: Numerical comparison for companion tasks",
                             "Numerical comparison for companion tasks", "tab:accompany",
                             [SUCCESS, COLLISION, TIME, RETURN, FD]),
+        _single_group_table(results, "corridor_companion", "composed_guidance",
+                            "Composed guidance: the hallway with a companion target",
+                            "Wall and companion guidance composed, in the hallway with a companion target",
+                            "tab:composed_guidance", [SUCCESS, COL_P, COL_W, TIME, RETURN, FD]),
     ]
     return [t for t in tables if t is not None]
 
@@ -699,8 +705,9 @@ def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
             out_dir.rmdir()  # nothing was written: leave no empty folder behind
         found = sorted({(r.config.scenario, r.config.human_model, r.config.humans) for r in results})
         raise ReportError(f"{results_dir}: no result fills a table or figure (found scenario, human model, "
-                          f"humans = {found}; tables need circle_crossing with {TABLE_HUMANS} humans, corridor or "
-                          "companion; the figure needs circle_crossing at two or more crowd sizes)")
+                          f"humans = {found}; tables need circle_crossing with {TABLE_HUMANS} humans, corridor, "
+                          "companion or corridor_companion; the figure needs circle_crossing at two or more crowd "
+                          "sizes)")
     written += figures
     for fig in figures:
         if fig.suffix == ".png":

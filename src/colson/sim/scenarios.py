@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from colson.sim.state import SPLIT_SEED_BASE, SPLIT_SIZE, SPLITS, SimParams, Walls
+from colson.sim.state import HALLWAY_SCENARIOS, SPLIT_SEED_BASE, SPLIT_SIZE, SPLITS, SimParams, Walls
 
 _RNG = np.random.RandomState(0)  # reseeded per case: constructing a RandomState costs ~400 us, seed() ~3 us
 
@@ -129,7 +129,7 @@ def corridor_walls(params: SimParams) -> Walls:
 
 def scenario_walls(params: SimParams) -> Walls:
     """The static obstacles of a scenario (none outside the corridor)."""
-    return corridor_walls(params) if params.scenario == "corridor" else Walls()
+    return corridor_walls(params) if params.scenario in HALLWAY_SCENARIOS else Walls()
 
 
 def _legacy(seed: int) -> np.random.RandomState:
@@ -159,6 +159,9 @@ def generate(params: SimParams, split: str, case: int) -> Episode:
         _corridor(_legacy(seed), params, pos, goal)
     elif params.scenario == "companion":
         target = _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal)
+    elif params.scenario == "corridor_companion":
+        robot_pos[0] = robot_goal[0] = params.corridor_offset
+        target = _corridor_companion(seed, params, robot_pos, robot_goal, pos, goal)
     speed = np.full(n, params.human_v_pref)
     if target >= 0:
         speed[target] = params.companion_target_speed
@@ -203,4 +206,18 @@ def _companion(seed, params, robot_pos, robot_goal, spacing, pos, goal) -> int:
                          params.max_spawn_attempts, others_pos, others_goal)
         pos[1:] = others_pos
         goal[1:] = others_goal
+    return 0
+
+
+def _corridor_companion(seed, params, robot_pos, robot_goal, pos, goal) -> int:
+    """Both tasks at once, for composed guidance: pedestrian 0, the target, starts and ends beside the robot as
+    in the companion scenario, on its left, the open side of the hallway (0.8-1.2 m, kept 0.1 m off the left
+    wall); the others are the corridor case of the same seed, walking towards the two of them.
+    """
+    rs = _legacy((seed + 2**31) % 2**32)
+    inner = -params.corridor_width / 2.0 + params.human_radius + 0.1
+    pos[0] = (max(robot_pos[0] - rs.uniform(0.8, 1.2), inner), robot_pos[1] + rs.uniform(-0.2, 0.2))
+    goal[0] = (max(robot_goal[0] - rs.uniform(0.8, 1.2), inner), robot_goal[1] + rs.uniform(0.8, 1.2))
+    if len(pos) > 1:
+        _corridor(_legacy(seed), params, pos[1:], goal[1:])
     return 0

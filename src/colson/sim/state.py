@@ -13,13 +13,18 @@ from enum import IntEnum
 
 import numpy as np
 
-SCENARIOS = ("circle_crossing", "square_crossing", "corridor", "companion")
+SCENARIOS = ("circle_crossing", "square_crossing", "corridor", "companion", "corridor_companion")
+HALLWAY_SCENARIOS = ("corridor", "corridor_companion")
+"""Scenarios played between the corridor's walls (corridor_width, corridor_offset, corridor_length apply)."""
+TARGET_SCENARIOS = ("companion", "corridor_companion")
+"""Scenarios whose pedestrian 0 is a companion target."""
 HUMAN_MODELS = ("orca", "sf")
 KINEMATICS = ("holonomic", "unicycle")
 SPLITS = ("train", "val", "test")
-SCENARIO_HUMANS = {"circle_crossing": 5, "square_crossing": 5, "corridor": 3, "companion": 5}
+SCENARIO_HUMANS = {"circle_crossing": 5, "square_crossing": 5, "corridor": 3, "companion": 5, "corridor_companion": 4}
 """The crowd each scenario is played with unless told otherwise (`SimParams.for_scenario`): the paper's Table III
-hallway has three pedestrians coming towards the robot, the companion task one target among five."""
+hallway has three pedestrians coming towards the robot, the companion task one target among five, and the
+hallway with a companion its target beside the robot and the hallway's three coming towards them."""
 
 # CrowdNav seeds: test case i uses RandomState(1000 + i); val uses 0.., train 2000... We keep test and val
 # exactly there and move train far away so the three ranges never overlap (CrowdNav's train range does
@@ -118,7 +123,7 @@ class SimParams:
     """Everything that defines an episode distribution. Defaults are the paper's training setting."""
 
     scenario: str = "circle_crossing"
-    """One of circle_crossing, square_crossing, corridor, companion."""
+    """One of circle_crossing, square_crossing, corridor, companion, corridor_companion (both tasks at once)."""
     num_humans: int = 5
     """Pedestrians per episode; `for_scenario` takes the scenario's own (SCENARIO_HUMANS) when not given."""
     human_model: str = "orca"
@@ -180,8 +185,8 @@ class SimParams:
         _check_choice("kinematics", self.kinematics, KINEMATICS)
         if not (isinstance(self.num_humans, int) and 0 <= self.num_humans <= 200):
             raise ValueError(f"num_humans must be an integer in 0..200; got {self.num_humans!r}")
-        if self.scenario == "companion" and self.num_humans < 1:
-            raise ValueError("num_humans must be >= 1 in the companion scenario (pedestrian 0 is the target); "
+        if self.scenario in TARGET_SCENARIOS and self.num_humans < 1:
+            raise ValueError(f"num_humans must be >= 1 in the {self.scenario} scenario (pedestrian 0 is the target); "
                              f"got {self.num_humans}")
         if not isinstance(self.robot_visible, bool):
             raise ValueError(f"robot_visible must be true or false; got {self.robot_visible!r}")
@@ -190,7 +195,7 @@ class SimParams:
                                "companion_target_speed", "max_rotation", "gamma"))
         _check_positive(self, ("discomfort_dist", "discomfort_penalty_factor"), allow_zero=True)
         clear = self.corridor_width / 2.0 - self.robot_radius
-        if self.scenario == "corridor" and not abs(float(self.corridor_offset)) < clear:
+        if self.scenario in HALLWAY_SCENARIOS and not abs(float(self.corridor_offset)) < clear:
             raise ValueError(f"corridor_offset must lie strictly between -{clear:g} and {clear:g} m (the route must "
                              f"clear both walls: corridor_width / 2 - robot_radius); got {self.corridor_offset!r}")
         if self.time_limit <= 1.0:
