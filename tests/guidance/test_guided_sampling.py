@@ -233,8 +233,20 @@ def test_rollout_in_the_corridor(actor):
 
     policy = make_policy(actor)
     robot = GuidedDiffusionRobot(policy, [("wall", 2.0), ("companion", 1.0)])
-    for scenario in ("corridor", "companion"):
+    for scenario in ("corridor", "companion", "corridor_companion"):
         records = run_episodes(robot, SimParams(scenario=scenario, num_humans=3, time_limit=2.0), [0, 1],
                                batch_size=2, seed=0)
         assert [r.case for r in records] == [0, 1]
         assert all(np.isfinite(r.robot_pos).all() and len(r.robot_vel) >= 1 for r in records)
+
+
+def test_composed_terms_both_steer_where_both_inputs_exist(actor):
+    """With a wall and a target in each row, each term moves the actions and the sum differs from either alone."""
+    obs = make_obs(6, seed=3, wall_point=0.6 * directions(6, 1), target_prev_pos=-1.0 * directions(6, 2))
+    policy = make_policy(actor)
+    acts = [GuidedDiffusionRobot(policy, terms).act(obs, None, CROWD, rngs(6))
+            for terms in ((), (("wall", 3.0),), (("companion", 3.0),), (("wall", 3.0), ("companion", 3.0)))]
+    unguided, wall, companion, both = acts
+    for guided in (wall, companion, both):
+        assert np.abs(guided - unguided).max() > 1e-2
+    assert np.abs(both - wall).max() > 1e-2 and np.abs(both - companion).max() > 1e-2
