@@ -128,7 +128,7 @@ def corridor_walls(params: SimParams) -> Walls:
 
 
 def scenario_walls(params: SimParams) -> Walls:
-    """The static obstacles of a scenario (none outside the corridor)."""
+    """The static obstacles of a scenario (the corridor's walls in the hallway scenarios, none elsewhere)."""
     return corridor_walls(params) if params.scenario in HALLWAY_SCENARIOS else Walls()
 
 
