@@ -1,0 +1,66 @@
+"""What guidance costs at inference: guided against unguided sampling of the shipped policy, in the same run.
+
+Guided sampling back-propagates each denoising step's cost through the noise network (Algorithms 2 and 3), so it
+cannot take the unguided chain's fused or compiled paths. Prints, per batch size, the time of one policy call
+(the full 100-step chain) and actions/s without guidance, with the wall term and with wall + companion, the
+ratio to unguided, and for one robot the share of the control period (dt = 0.25 s) a guided action takes.
+Observations are the first step of the corridor_companion test cases, so both terms have their inputs; one torch
+thread, as `colson eval` and the ROS 2 node run it. Warm-up excluded; the median of several calls.
+
+    PYTHONPATH=src python benchmarks/guidance_latency.py [--batch 1 8 256] [--reps 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+import torch
+
+from colson.guidance.rollout import GuidedDiffusionRobot
+from colson.policy import load_policy
+from colson.sim.env import BatchedCrowdEnv
+from colson.sim.state import SimParams
+
+VARIANTS = {"unguided": (), "wall:300": (("wall", 300.0),), "wall:300 companion:50": (("wall", 300.0),
+                                                                                     ("companion", 50.0))}
+
+
+def median_call(robot, obs, crowd, rngs, reps: int) -> float:
+    robot.act(obs, None, crowd, rngs)
+    times = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        robot.act(obs, None, crowd, rngs)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 256])
+    parser.add_argument("--reps", type=int, default=10)
+    parser.add_argument("--policy", default="qsm-a")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    policy = load_policy(args.policy)
+    params = SimParams.for_scenario("corridor_companion")
+    print(f"policy {args.policy}, {policy.actor.schedule.num_steps}-step chain, load average "
+          f"{os.getloadavg()[0]:.2f}")
+    print(f"{'B':>4} {'guidance':<22} {'ms / call':>10} {'actions/s':>10} {'x unguided':>11}")
+    for b in args.batch:
+        env = BatchedCrowdEnv(params, b, split="test")
+        obs = env.reset()
+        rngs = [np.random.default_rng(i) for i in range(b)]
+        base = None
+        for name, terms in VARIANTS.items():
+            seconds = median_call(GuidedDiffusionRobot(policy, terms), obs, env.crowd, rngs, args.reps)
+            base = base or seconds
+            share = f"  {seconds / params.dt:.0%} of dt" if b == 1 else ""
+            print(f"{b:>4} {name:<22} {1e3 * seconds:>10.1f} {b / seconds:>10.0f} {seconds / base:>10.1f}x{share}")
+
+
+if __name__ == "__main__":
+    main()
