@@ -7,13 +7,18 @@ ratio to unguided, and for one robot the share of the control period (dt = 0.25 
 Observations are the first step of the corridor_companion test cases, so both terms have their inputs; one torch
 thread, as `colson eval` and the ROS 2 node run it. Warm-up excluded; the median of several calls.
 
-    PYTHONPATH=src python benchmarks/guidance_latency.py [--batch 1 8 256] [--reps 10]
+    PYTHONPATH=src python benchmarks/guidance_latency.py [--batch 1 8 256] [--reps 10] [--profile]
+
+--profile then prints cProfile's top entries for guided calls (wall:300) at the first batch size: where a guided
+step's time goes (the autograd backward, the cost function's operations, the sampler loop).
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import os
+import pstats
 import time
 
 import numpy as np
@@ -43,6 +48,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 256])
     parser.add_argument("--reps", type=int, default=10)
     parser.add_argument("--policy", default="qsm-a")
+    parser.add_argument("--profile", action="store_true", help="cProfile guided calls at the first batch size")
     args = parser.parse_args()
     torch.set_num_threads(1)
     policy = load_policy(args.policy)
@@ -60,6 +66,16 @@ def main() -> None:
             base = base or seconds
             share = f"  {seconds / params.dt:.0%} of dt" if b == 1 else ""
             print(f"{b:>4} {name:<22} {1e3 * seconds:>10.1f} {b / seconds:>10.0f} {seconds / base:>10.1f}x{share}")
+    if args.profile:
+        b = args.batch[0]
+        env = BatchedCrowdEnv(params, b, split="test")
+        obs = env.reset()
+        rngs = [np.random.default_rng(i) for i in range(b)]
+        robot = GuidedDiffusionRobot(policy, VARIANTS["wall:300"])
+        robot.act(obs, None, env.crowd, rngs)
+        profiler = cProfile.Profile()
+        profiler.runcall(lambda: [robot.act(obs, None, env.crowd, rngs) for _ in range(args.reps)])
+        pstats.Stats(profiler).sort_stats("tottime").print_stats(8)
 
 
 if __name__ == "__main__":
