@@ -16,7 +16,7 @@ row() {
   local name=$1; shift
   colson eval --policy "$policy" --scenario corridor_companion --episodes "${EPISODES:-500}" --split "${SPLIT:-test}" \
     --workers "${WORKERS:-1}" "$@" --no-progress --json "$out/$name.json" > /dev/null
-  python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(f\"{sys.argv[2]:<28} success {d['success_rate']:.3f} Col-P {d['human_collision_rate']:.3f} Col-W {d['wall_collision_rate']:.3f} timeout {d['timeout_rate']:.3f} time {d['nav_time']:.2f} return {d['avg_return']:.3f} FD {d['frechet_distance']:.3f}\")" \
+  python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(f\"{sys.argv[2]:<28} success {d['success_rate']:.3f} Col-P {d['human_collision_rate']:.3f} (target {d['target_collision_rate']:.3f}) Col-W {d['wall_collision_rate']:.3f} timeout {d['timeout_rate']:.3f} time {d['nav_time']:.2f} return {d['avg_return']:.3f} FD {d['frechet_distance']:.3f}\")" \
     "$out/$name.json" "${*:-none}"
 }
 row none

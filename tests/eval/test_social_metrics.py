@@ -8,6 +8,7 @@ from colson.eval.records import EpisodeRecord
 from colson.eval.social_metrics import (
     aggregate_seeds,
     aggregate_social,
+    collided_pedestrian,
     companion_frechet,
     episode_social_metrics,
     frechet_distance,
@@ -20,7 +21,7 @@ from colson.eval.social_metrics import (
     time_to_collision,
     wall_clearance,
 )
-from colson.sim.state import CollisionKind, Outcome
+from colson.sim.state import CollisionKind, Outcome, SimParams
 
 DT = 0.25
 R = 0.3
@@ -248,6 +249,43 @@ def test_companion_frechet():
         companion_frechet(make_record(robot, human))
 
 
+def test_collided_pedestrian_by_hand():
+    # The robot walks +x at 1 m/s; pedestrian 0 keeps 1 m to its side, pedestrian 1 comes head-on at 2 m/s. The
+    # last step starts with them 1.0 m apart centre to centre and closes 0.75 m: inside the two radii (0.6 m).
+    robot = straight([0, 0], [1, 0], 4)
+    beside = robot + [0.0, 1.0]
+    head_on = np.array([[3.25 - 0.5 * k, 0.0] for k in range(5)])
+    rec = make_record(robot, np.stack([beside, head_on], axis=1), outcome=Outcome.COLLISION, target=1)
+    assert collided_pedestrian(rec) == 1
+    assert episode_social_metrics(rec)["target_collision"] == 1.0
+    assert aggregate_social([rec, make_record(robot, np.stack([beside, beside], axis=1), target=1)])[
+        "target_collision_rate"] == pytest.approx(0.5)
+    assert collided_pedestrian(make_record(robot, np.stack([beside, head_on], axis=1))) == -1  # not a collision
+    rec.human_pos[:, [0, 1]] = rec.human_pos[:, [1, 0]]  # the same pedestrians, swapped
+    rec.human_vel[:, [0, 1]] = rec.human_vel[:, [1, 0]]
+    assert collided_pedestrian(rec) == 0 and episode_social_metrics(rec)["target_collision"] == 0.0
+
+
+def test_collided_pedestrian_agrees_with_the_simulator():
+    """Every pedestrian collision of the simulator's ORCA robot among pedestrians that ignore it is found again
+    from the record by the independent swept test, inside the two radii."""
+    from colson.eval.rollouts import OrcaRobot, run_episodes
+
+    records = run_episodes(OrcaRobot(), SimParams(robot_visible=False, num_humans=10), range(40), batch_size=40,
+                           seed=0)
+    hits = [r for r in records if r.collision_kind == CollisionKind.HUMAN]
+    assert len(hits) >= 10
+    for r in records:
+        i = collided_pedestrian(r)
+        assert (i >= 0) == (r in hits)
+        if i >= 0:
+            t = r.steps - 1
+            a = r.human_pos[t, i] - r.robot_pos[t]
+            b = a + (r.human_vel[t, i] - r.robot_vel[t]) * r.dt
+            s = np.linspace(0.0, 1.0, 2001)[:, None]
+            assert np.linalg.norm(a + s * (b - a), axis=1).min() < 2 * R + 1e-3  # sampled closest approach
+
+
 # --- aggregation ---------------------------------------------------------------------------------------------
 
 
@@ -258,7 +296,7 @@ def test_aggregate_social_subsets():
     assert agg["path_length"] == pytest.approx(2.0)  # successes only
     assert agg["spl"] == pytest.approx(0.5)  # all episodes, the failure counting 0
     assert agg["jerk"] == pytest.approx(0.0)
-    assert "frechet_distance" not in agg
+    assert "frechet_distance" not in agg and "target_collision_rate" not in agg
     with pytest.raises(ValueError):
         aggregate_social([])
 

@@ -19,7 +19,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import numpy as np
 
 from colson.eval.records import EpisodeRecord
-from colson.sim.state import Outcome
+from colson.sim.state import CollisionKind, Outcome
 
 PERSONAL_SPACE = 0.5
 """Intrusion threshold (m) on the surface-to-surface distance, Francis et al. 2023."""
@@ -205,12 +205,34 @@ def companion_frechet(record: EpisodeRecord) -> float:
     return frechet_distance(record.robot_pos, record.human_pos[:, record.target])
 
 
+def collided_pedestrian(record: EpisodeRecord) -> int:
+    """Index of the pedestrian a pedestrian collision was with; -1 if the episode did not end in one.
+
+    Recomputes CrowdNav's swept test of the final step from the record (each pedestrian's velocity in the
+    state before the step against the robot's executed velocity, closest approach over dt) and returns the
+    first pedestrian inside the two radii, as the simulator's loop stops there; the nearest one if rounding
+    leaves none inside.
+    """
+    if record.outcome != Outcome.COLLISION or record.collision_kind != CollisionKind.HUMAN:
+        return -1
+    t = record.steps - 1
+    start = record.human_pos[t] - record.robot_pos[t]  # (N, 2) relative positions
+    move = (record.human_vel[t] - record.robot_vel[t]) * record.dt  # (N, 2) relative displacement
+    length2 = (move * move).sum(axis=1)
+    along = np.where(length2 > 0, -(start * move).sum(axis=1) / np.where(length2 > 0, length2, 1.0), 0.0)
+    closest = start + np.clip(along, 0.0, 1.0)[:, None] * move
+    gap = np.linalg.norm(closest, axis=1) - record.robot_radius - record.human_radius  # (N,)
+    inside = np.flatnonzero(gap < 0)
+    return int(inside[0]) if len(inside) else int(np.argmin(gap))
+
+
 def episode_social_metrics(record: EpisodeRecord) -> dict[str, float]:
     """Every per-episode social metric of one record.
 
     Returns:
         Keys path_length, spl, jerk, min_distance, personal_space_intrusion, time_to_collision and
-        wall_clearance, plus frechet_distance when the record has a companion target.
+        wall_clearance, plus frechet_distance and target_collision (1.0 if the episode ended in a collision
+        with the target, else 0.0) when the record has a companion target.
     """
     out = {
         "path_length": path_length(record),
@@ -223,6 +245,7 @@ def episode_social_metrics(record: EpisodeRecord) -> dict[str, float]:
     }
     if record.target >= 0:
         out["frechet_distance"] = companion_frechet(record)
+        out["target_collision"] = float(collided_pedestrian(record) == record.target)
     return out
 
 
@@ -244,7 +267,8 @@ def aggregate_social(records: Sequence[EpisodeRecord]) -> dict[str, float]:
       to measure, e.g. no pedestrians or no walls);
     - time_to_collision: episodes in which some pedestrian was on a collision course (finite value), with
       ``ttc_defined_fraction`` saying how many those were;
-    - frechet_distance: episodes with a companion target, all outcomes; the key is absent when there are none.
+    - frechet_distance, target_collision_rate (the share that ended in a collision with the target itself):
+      episodes with a companion target, all outcomes; the keys are absent when there are none.
 
     Args:
         records: the test episodes, at least one.
@@ -271,6 +295,7 @@ def aggregate_social(records: Sequence[EpisodeRecord]) -> dict[str, float]:
     fd = [m["frechet_distance"] for m in per if "frechet_distance" in m]
     if fd:
         out["frechet_distance"] = _mean(fd)
+        out["target_collision_rate"] = _mean(m["target_collision"] for m in per if "target_collision" in m)
     return out
 
 
