@@ -239,3 +239,24 @@ def test_ray_grid_matches_the_local_run(tmp_path):
         assert {k: a[k] for k in CORE_KEYS if k != "episodes_per_s"} == \
             {k: b[k] for k in CORE_KEYS if k != "episodes_per_s"}
         assert a["config"] == b["config"]
+
+
+def test_an_address_nobody_listens_on_fails_fast_with_what_to_do(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(grid.GridError, match=f"no Ray cluster answers at 127.0.0.1:{port}.*ray start --head"):
+        grid.check_address(f"127.0.0.1:{port}", timeout=2.0)
+    with pytest.raises(grid.GridError, match="address must be auto or HOST:PORT"):
+        grid.check_address("headnode")
+    grid.check_address("auto")  # left to Ray
+    with socket.socket() as s:  # something listening passes
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        grid.check_address(f"127.0.0.1:{s.getsockname()[1]}")
+    spec = tmp_path / "g.yaml"
+    spec.write_text("methods: [orca]\nepisodes: 1\n")
+    r = CliRunner().invoke(main, ["grid", str(spec), "--out", str(tmp_path / "o"), "--address", f"127.0.0.1:{port}"])
+    assert r.exit_code != 0 and "no Ray cluster answers" in r.output

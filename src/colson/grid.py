@@ -47,6 +47,7 @@ import json
 import os
 import re
 import shlex
+import socket
 import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -468,6 +469,24 @@ def run_grid(grid: Grid, out_dir: str | os.PathLike, local: bool = False, num_cp
     return summary
 
 
+def check_address(address: str, timeout: float = 5.0) -> None:
+    """Fail fast on a HOST:PORT nobody listens on: Ray's own client retries such an address for minutes.
+
+    "auto" and ray:// client addresses are left to Ray, which resolves them itself.
+    """
+    if address == "auto" or "://" in address:
+        return
+    host, colon, port = address.rpartition(":")
+    if not colon or not host or not port.isdigit():
+        raise GridError(f"address must be auto or HOST:PORT of a Ray head node (ray start --head prints it); "
+                        f"got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise GridError(f"no Ray cluster answers at {address} ({exc.strerror or exc}); start one there with "
+                        f"`ray start --head --port {port}`, or leave out --address to run on this machine") from None
+
+
 def _run_on_ray(todo: list[Cell], grid: Grid, out: Path, num_cpus: int | None, address: str | None,
                 finished: Callable) -> None:
     try:
@@ -479,6 +498,7 @@ def _run_on_ray(todo: list[Cell], grid: Grid, out: Path, num_cpus: int | None, a
     started = not ray.is_initialized()
     if started:
         if address:
+            check_address(address)
             ray.init(address=address)
         else:
             ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False)
