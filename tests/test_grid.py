@@ -1,5 +1,6 @@
 import json
 import sys
+from pathlib import Path
 
 import pytest
 import yaml
@@ -260,3 +261,10 @@ def test_an_address_nobody_listens_on_fails_fast_with_what_to_do(tmp_path):
     spec.write_text("methods: [orca]\nepisodes: 1\n")
     r = CliRunner().invoke(main, ["grid", str(spec), "--out", str(tmp_path / "o"), "--address", f"127.0.0.1:{port}"])
     assert r.exit_code != 0 and "no Ray cluster answers" in r.output
+
+
+@pytest.mark.parametrize("path", sorted(Path(__file__).resolve().parents[1].glob("configs/grid-*.yaml")),
+                         ids=lambda p: p.name)
+def test_shipped_grid_specs_load(path):
+    g = grid.load_grid(path)
+    assert g.cells and len({c.name for c in g.cells}) == len(g.cells)

@@ -14,7 +14,7 @@ Eval spec (only `methods` is required; lists may be given as a single value):
     seeds: [0, 1, 2]               # the sampling seed, and the training seed where {seed} is in the path
     human_models: [orca, sf]
     visibility: [visible, invisible]
-    humans: [5, 10]                # default: the scenario's crowd (corridor 3, else 5)
+    humans: [5, 10]                # default: the scenario's crowd (SCENARIO_HUMANS: corridor 3, else 4-5)
     scenarios: [circle_crossing]
     guidance: [[], ["wall:1.0"]]   # each entry is one variant: a list of NAME[:WEIGHT] terms
     episodes: 500
