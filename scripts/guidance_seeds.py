@@ -88,13 +88,15 @@ def one_seed(policy: str, out: Path, val_episodes: int, workers: int, layout: di
     out.mkdir(parents=True, exist_ok=True)
     tag = f"-w{layout['corridor_width']:g}-o{layout['corridor_offset']:g}" if layout else ""
 
+    def evaluate(split: str, scen: str, w: float) -> dict:
+        name = f"{split}-{scen}{tag if scen == 'corridor' else ''}-{w:g}.json"
+        return run(policy, scen, w, split, val_episodes if split == "val" else 500, workers, out / name, layout)
+
     def val(scen: str, w: float) -> dict:
-        name = f"val-{scen}{tag if scen == 'corridor' else ''}-{w:g}.json"
-        return run(policy, scen, w, "val", val_episodes, workers, out / name, layout)
+        return evaluate("val", scen, w)
 
     def test(scen: str, w: float) -> dict:
-        name = f"test-{scen}{tag if scen == 'corridor' else ''}-{w:g}.json"
-        return run(policy, scen, w, "test", 500, workers, out / name, layout)
+        return evaluate("test", scen, w)
 
     walls = {w: val("corridor", w) for w in WALL_WEIGHTS}
     companions = {w: val("companion", w) for w in COMPANION_WEIGHTS}

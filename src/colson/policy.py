@@ -31,7 +31,6 @@ from colson.pretrained import PRETRAINED_DIR, SHIPPED
 from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
 
 
-
 class _TrainedPolicy:
     """What every trained policy shares: its actor and training config, thread pinning, and `act_one` over a
     batched `act(obs)`.

@@ -219,7 +219,7 @@ def collided_pedestrian(record: EpisodeRecord) -> int:
     start = record.human_pos[t] - record.robot_pos[t]  # (N, 2) relative positions
     move = (record.human_vel[t] - record.robot_vel[t]) * record.dt  # (N, 2) relative displacement
     length2 = (move * move).sum(axis=1)
-    along = np.where(length2 > 0, -(start * move).sum(axis=1) / np.where(length2 > 0, length2, 1.0), 0.0)
+    along = np.divide(-(start * move).sum(axis=1), length2, out=np.zeros_like(length2), where=length2 > 0)
     closest = start + np.clip(along, 0.0, 1.0)[:, None] * move
     gap = np.linalg.norm(closest, axis=1) - record.robot_radius - record.human_radius  # (N,)
     inside = np.flatnonzero(gap < 0)
