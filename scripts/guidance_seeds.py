@@ -55,6 +55,8 @@ def run(policy: str, scenario: str, weight: float, split: str, episodes: int, wo
     result, _ = api.evaluate(spec)
     row = {k: result.get(k) for k in KEYS} | {"policy": policy, "scenario": scenario, "weight": weight,
                                                "split": split, "episodes": episodes}
+    if weight:
+        row["guided_sampler"] = spec.guided_sampler
     atomic_write_json(path, row)
     return row
 

@@ -1,8 +1,9 @@
 """Why does guidance (not) move an action? Trace the guided reverse chain at one state of a guided rollout.
 
-Rolls the guided policy on one case for STEP env steps exactly as `colson eval --seed SEED` plays that case
-(the same per-case noise, the same padded guided batch), then re-runs the chain at that observation with the
-same noise and prints, every few denoising steps, the iterate x_k, the clean-action estimate x0_hat, the cost
+Rolls the guided policy on one case for STEP env steps exactly as `colson eval --seed SEED --guided-sampler S`
+plays that case (the same per-case noise; with torch, the same padded guided batch), then re-runs the chain at
+that observation with the same noise on the torch sampler, whose per-step hook gives the diagnostics (equal to
+the compiled chain to float32 rounding), and prints, every few denoising steps, the iterate x_k, the clean-action estimate x0_hat, the cost
 J and its weighted gradient at x0_hat (first term only), the gradient the sampler applies (all terms, taken
 through the noise network to x_k), their cosine, and the applied shift sigma^g_k * grad: a negative cosine means
 the network's Jacobian turns the step against the cost.
@@ -20,6 +21,7 @@ import torch
 
 from colson import api
 from colson.algos.common import obs_to_tensors
+from colson.guidance import GUIDED_SAMPLERS
 from colson.guidance.costs import build_guidance
 from colson.guidance.rollout import GuidedDiffusionRobot, pad_rows, row_noise
 from colson.policy import load_policy
@@ -40,6 +42,8 @@ def main() -> None:
     parser.add_argument("--step", type=int, default=10, help="env steps to roll before tracing")
     parser.add_argument("--every", type=int, default=10, help="print every n-th denoising step (and the last 5)")
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed, as colson eval --seed")
+    parser.add_argument("--guided-sampler", choices=GUIDED_SAMPLERS, default="compiled",
+                        help="sampler of the rollout, as colson eval --guided-sampler")
     args = parser.parse_args()
 
     torch.set_num_threads(1)
@@ -50,7 +54,7 @@ def main() -> None:
     env = BatchedCrowdEnv(params, 1, split=args.split, first_case=args.case)
     obs = env.reset()
     rng = [np.random.default_rng([args.seed, args.case])]  # colson.eval.rollouts' per-case generator
-    robot = GuidedDiffusionRobot(policy, terms)
+    robot = GuidedDiffusionRobot(policy, terms, sampler=args.guided_sampler)
     num_steps = policy.actor.schedule.num_steps
     for t in range(args.step):
         obs, _, terminated, truncated, _ = env.step(robot.act(obs, None, env.crowd, rng))

@@ -20,6 +20,7 @@ from colson.eval import ANIMATION_SUFFIXES, STILL_SUFFIXES
 from colson.eval.metrics import CORE_KEYS, aggregate
 from colson.eval.records import EpisodeRecord
 from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
+from colson.guidance import GUIDED_SAMPLERS
 from colson.io import atomic_write_json, atomic_write_text
 from colson.sim.state import SPLIT_SIZE, SPLITS, SimParams
 
@@ -57,6 +58,9 @@ class EvalSpec:
     """Display name in reports (defaults to the policy name)."""
     train_seed: int | None = None
     """Training seed of the evaluated policy, for multi-seed tables (default: a trained policy's own)."""
+    guided_sampler: str = "compiled"
+    """compiled or torch (`colson.guidance.rollout.GuidedDiffusionRobot`): guided chains compiled, each case
+    independent of its batch and worker, or through autograd (the oracle; earlier releases' rows)."""
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
@@ -78,6 +82,8 @@ class EvalSpec:
         if not (isinstance(self.batch_size, int) and self.batch_size >= 1):
             raise ValueError(f"batch_size must be an integer >= 1; got {self.batch_size!r}")
         parse_guidance(self.guidance)
+        if self.guided_sampler not in GUIDED_SAMPLERS:
+            raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {self.guided_sampler!r}")
 
 
 def parse_guidance(terms) -> list[tuple[str, float]]:
@@ -100,8 +106,9 @@ def parse_guidance(terms) -> list[tuple[str, float]]:
     return out
 
 
-def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 1):
-    """Build a robot policy for rollouts from a name or a checkpoint path."""
+def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 1,
+                guided_sampler: str = "compiled"):
+    """Build a robot policy for rollouts from a name or a checkpoint path (guided_sampler: see EvalSpec)."""
     if name in BUILTIN_POLICIES:
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only, not to {name!r}")
@@ -125,12 +132,13 @@ def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 
     if isinstance(policy, BestOfNPolicy) and guidance:
         raise ValueError(f"guidance is not available for {name!r} ({policy.config.algo}), whose action is the best "
                          f"of several chains by Q")
-    return GuidedDiffusionRobot(policy, parse_guidance(guidance), name=name)
+    return GuidedDiffusionRobot(policy, parse_guidance(guidance), name=name, sampler=guided_sampler)
 
 
 def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[EpisodeRecord]]:
     """Run an evaluation; returns (result object as written to JSON, episode records)."""
-    factory = functools.partial(make_policy, spec.policy, tuple(spec.guidance), spec.torch_threads)
+    factory = functools.partial(make_policy, spec.policy, tuple(spec.guidance), spec.torch_threads,
+                                spec.guided_sampler)
     robot = factory()  # fail early, in this process, on a bad policy name or checkpoint
     train_seed = spec.train_seed
     if train_seed is None and hasattr(robot, "policy"):  # a trained policy knows its own training seed
@@ -150,7 +158,8 @@ def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[Episode
     metrics["config"] = {
         "policy": spec.policy, "method": spec.method or spec.policy, "seed": train_seed,
         "human_model": spec.sim.human_model, "visible": spec.sim.robot_visible, "humans": spec.sim.num_humans,
-        "scenario": spec.sim.scenario, "guidance": " ".join(spec.guidance) or None, "episodes": spec.episodes,
+        "scenario": spec.sim.scenario, "guidance": " ".join(spec.guidance) or None,
+        **({"guided_sampler": spec.guided_sampler} if spec.guidance else {}), "episodes": spec.episodes,
         "first_case": spec.first_case, "split": spec.split, "eval_seed": spec.seed,
         "command": " ".join(shlex.quote(a) for a in ["colson", *sys.argv[1:]]) if sys.argv else None,
         "sim": asdict(spec.sim),

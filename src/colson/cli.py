@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from colson.algos import ALGOS
+from colson.guidance import GUIDED_SAMPLERS
 from colson.sim.state import HUMAN_MODELS, KINEMATICS, SCENARIOS, SPLITS
 
 
@@ -70,6 +71,8 @@ def main():
 @click.option("--first-case", type=int, default=0, show_default=True)
 @click.option("--split", type=click.Choice(SPLITS), default="test", show_default=True)
 @click.option("--guidance", multiple=True, help="NAME[:WEIGHT], repeatable: wall, companion.")
+@click.option("--guided-sampler", type=click.Choice(GUIDED_SAMPLERS), default="compiled", show_default=True,
+              help="Guided chains compiled (each case independent of its batch) or through torch autograd.")
 @click.option("--workers", type=int, default=1, show_default=True)
 @click.option("--batch-size", type=int, default=256, show_default=True)
 @click.option("--torch-threads", type=int, default=1, show_default=True, help="Per process, diffusion policies.")
@@ -82,8 +85,8 @@ def main():
               help="Draw the first episode's trajectories to this PNG/SVG/PDF.")
 @click.option("--progress/--no-progress", default=True)
 def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, episodes,
-             first_case, split, guidance, workers, batch_size, torch_threads, seed, method, train_seed, json_path,
-             csv_path, render_path, progress):
+             first_case, split, guidance, guided_sampler, workers, batch_size, torch_threads, seed, method,
+             train_seed, json_path, csv_path, render_path, progress):
     """Evaluate a robot policy and print every metric."""
     from colson import api
 
@@ -96,8 +99,8 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
                                            corridor_offset),
                             episodes=episodes, first_case=first_case, split=split, seed=seed,
                             guidance=tuple(guidance), workers=workers, batch_size=batch_size,
-                            torch_threads=torch_threads, method=method,
-                            train_seed=train_seed)
+                            torch_threads=torch_threads, method=method, train_seed=train_seed,
+                            guided_sampler=guided_sampler)
         result, records = api.evaluate(spec, progress=progress)
         api.write_results(result, records, json_path, csv_path)
         if render_path:

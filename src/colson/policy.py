@@ -153,7 +153,7 @@ class DiffusionPolicy(_TrainedPolicy):
         return cls(actor, cfg, seed=seed, name=name, noise_scale=noise_scale)
 
     def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
-            deterministic: bool = True, noise: torch.Tensor | None = None) -> np.ndarray:
+            deterministic: bool = True, noise: torch.Tensor | None = None, sampler=None) -> np.ndarray:
         """Velocities for a batch of observations with the full T-step chain.
 
         Args:
@@ -162,15 +162,17 @@ class DiffusionPolicy(_TrainedPolicy):
             deterministic: True leaves out the training-time exploration noise; the chain's own noise is drawn
                 from this policy's generator (see `reseed`).
             noise: optional injected chain noise (T + 1, B, 2) for fully deterministic sampling.
+            sampler: the reverse chain (default `colson.nets.schedule.sample`; see `DiffusionActor.sample`).
 
         Returns:
             (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref.
         """
         t = self._inputs(obs)
+        chain = {} if sampler is None else {"sampler": sampler}
         # Guided sampling differentiates through the chain, which inference tensors cannot do.
         with torch.no_grad() if guidance else torch.inference_mode():
             a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise,
-                                  guidance=guidance, noise_scale=self.noise_scale)
+                                  guidance=guidance, noise_scale=self.noise_scale, **chain)
             if not deterministic and self.exploration_std > 0:
                 a = (a + self.exploration_std * torch.randn(a.shape, generator=self.generator)).clamp(-1, 1)
         return action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref)
@@ -186,7 +188,7 @@ class GaussianPolicy(_TrainedPolicy):
     def reseed(self, seed: int) -> None:
         """Nothing is drawn at evaluation."""
 
-    def act(self, obs: Observation, guidance=None, deterministic: bool = True, noise=None) -> np.ndarray:
+    def act(self, obs: Observation, guidance=None, deterministic: bool = True, noise=None, sampler=None) -> np.ndarray:
         """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref, from the mean action."""
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only; {self.name} is a Gaussian policy "
@@ -211,7 +213,7 @@ class BestOfNPolicy(DiffusionPolicy):
         self.samples = int(config.qvpo.eval_samples)
 
     def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
-            deterministic: bool = True, noise: torch.Tensor | None = None) -> np.ndarray:
+            deterministic: bool = True, noise: torch.Tensor | None = None, sampler=None) -> np.ndarray:
         """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref: the best of `samples` chains by Q."""
         if guidance:
             raise ValueError(f"guidance is not available for {self.name} ({self.config.algo}), whose action is the "

@@ -203,11 +203,12 @@ def test_rows_without_walls_get_finite_unguided_actions(actor):
     np.testing.assert_array_equal(robot.act(obs_none, None, CROWD, rngs(b))[1::2], guided[1::2])
 
 
-def test_row_actions_do_not_depend_on_the_batch(actor):
+@pytest.mark.parametrize("sampler", ["compiled", "torch"])
+def test_row_actions_do_not_depend_on_the_batch(actor, sampler):
     b = 5
     policy = make_policy(actor)
     obs = make_obs(b, seed=8, wall_point=0.6 * directions(b, 11), target_prev_pos=directions(b, 12))
-    robot = GuidedDiffusionRobot(policy, [("wall", 5.0), ("companion", 2.0)])
+    robot = GuidedDiffusionRobot(policy, [("wall", 5.0), ("companion", 2.0)], sampler=sampler)
     together = robot.act(obs, None, CROWD, rngs(b))
     alone = np.concatenate([robot.act(obs[i:i + 1], None, CROWD, rngs(1, first=i)) for i in range(b)])
     # Bit for bit: a one-case render must replay the case exactly as a batched evaluation played it.

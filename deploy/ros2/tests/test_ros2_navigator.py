@@ -140,6 +140,8 @@ def test_tiny_policy_with_guidance_gives_bounded_finite_commands(tiny_policy):
         assert np.isfinite(v).all() and (np.linalg.norm(v, axis=1) <= 0.5 + 1e-9).all()
     np.testing.assert_array_equal(plain, run())  # the seed fixes the sampling noise
     assert not np.allclose(plain, guided)
+    torch_sampler = run(wall_weight=1.0, companion_weight=2.0, guided_sampler="torch")  # the oracle, to rounding
+    np.testing.assert_allclose(guided, torch_sampler, atol=1e-5)
 
 
 def test_policies_the_node_cannot_run_are_refused(tmp_path):
@@ -152,3 +154,5 @@ def test_policies_the_node_cannot_run_are_refused(tmp_path):
     with pytest.raises(ValueError, match="wall_weight"):
         NavigatorConfig(wall_weight=-1.0)
     assert NavigatorConfig(wall_weight=1.5).guidance == ("wall:1.5",)
+    with pytest.raises(ValueError, match="guided_sampler must be one of compiled, torch"):
+        NavigatorConfig(guided_sampler="jit")

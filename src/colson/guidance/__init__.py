@@ -5,3 +5,7 @@ here, so that reading GUIDANCE_NAMES (config validation, the CLI) does not load 
 """
 
 GUIDANCE_NAMES = ("wall", "companion")
+
+GUIDED_SAMPLERS = ("compiled", "torch")
+"""How guided chains run: `kernel.guided_chain` (the default: rows independent of their batch, bit for bit) or
+the torch sampler with autograd (`colson.nets.schedule.sample`, the oracle; per-step diagnostics)."""

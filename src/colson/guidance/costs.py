@@ -58,6 +58,10 @@ CostFn = Callable[[torch.Tensor, int], torch.Tensor]
 WALL_EPS = 1e-8
 """eps of Eq. (2); the paper does not give it. It only guards 0 / 0 when the robot stands on p^w."""
 
+WALL_TERM, COMPANION_TERM = 0, 1
+"""Kinds of `cost_fn.kernel_term`, the cost's inputs as `colson.guidance.kernel` takes them:
+(kind, (B, 2) float64 v_before or p^i_{t-1} - p^r_t, (B,) bool mask, robot radius, dt, v_pref)."""
+
 
 def _rows(points) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, 2) points -> (float64 points with NaN rows replaced by 0, (B,) bool mask of finite rows)."""
@@ -110,6 +114,8 @@ def wall_cost(robot_pos, wall_point, robot_radius: float, dt: float, v_pref: flo
                           torch.where(towards, c * torch.exp(-xi.square()), torch.zeros_like(c)))
         return torch.where(mask, j_w, torch.zeros_like(j_w))
 
+    cost_fn.kernel_term = (WALL_TERM, v_before64.numpy(), has_wall.numpy(), float(robot_radius), float(dt),
+                           float(v_pref))
     return cost_fn
 
 
@@ -143,6 +149,7 @@ def companion_cost(robot_pos, target_prev_pos, dt: float, v_pref: float) -> Cost
         j_c = (offset - dt * v).square().sum(-1)  # Eq. (5)
         return torch.where(mask, j_c, torch.zeros_like(j_c))
 
+    cost_fn.kernel_term = (COMPANION_TERM, offset64.numpy(), has_target.numpy(), 0.0, float(dt), float(v_pref))
     return cost_fn
 
 

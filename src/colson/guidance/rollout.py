@@ -35,12 +35,15 @@ deterministic=True); the chain's own noise stays, drawn per row.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
 import torch
 
+from colson.guidance import GUIDED_SAMPLERS
 from colson.guidance.costs import build_guidance, check_term
+from colson.guidance.kernel import guided_chain
 
 
 def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: int = 2,
@@ -64,10 +67,10 @@ def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: i
 
 
 GUIDED_MIN_ROWS = 8
-"""Guided chains run on at least this many rows, short batches padded with copies of row 0. Torch's matmul
-kernels for 1-3 rows round differently from its larger-batch ones; a guided rollout amplifies that last bit into
-a different episode, so a case's result would depend on its batch (a one-case `colson render` against the same
-case in `colson eval`)."""
+"""Guided policy calls run on at least this many rows, short batches padded with copies of row 0 (the compiled
+chain then samples only the live rows). Torch's matmul kernels for 1-3 rows round differently from its
+larger-batch ones; a guided rollout amplifies that last bit into a different episode, so a case's result would
+depend on its batch (a one-case `colson render` against the same case in `colson eval`)."""
 
 
 def pad_rows(obs, noise: torch.Tensor):
@@ -87,12 +90,20 @@ class GuidedDiffusionRobot:
         terms: (name, weight) pairs, name in GUIDANCE_NAMES, weight >= 0; empty or all-zero weights sample
             exactly the unguided actions under the same noise.
         name: label for reports (default: the policy's).
+        sampler: one of GUIDED_SAMPLERS. "compiled" (`colson.guidance.kernel`) computes each row on its own, so
+            a case plays the same whatever its batch or worker, and takes about a twentieth of the torch
+            sampler's time for one robot; "torch" differentiates with autograd, on at least GUIDED_MIN_ROWS
+            rows. The two agree to float32 rounding, which guided rollouts amplify into other episodes.
     """
 
-    def __init__(self, policy, terms: Sequence[tuple[str, float]] = (), name: str | None = None):
+    def __init__(self, policy, terms: Sequence[tuple[str, float]] = (), name: str | None = None,
+                 sampler: str = "compiled"):
+        if sampler not in GUIDED_SAMPLERS:
+            raise ValueError(f"guided sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {sampler!r}")
         self.policy = policy
         self.terms = tuple(check_term(term_name, weight) for term_name, weight in terms)
         self.name = name or getattr(policy, "name", "diffusion")
+        self.sampler = sampler
 
     def act(self, obs, state, crowd, rngs: Sequence[np.random.Generator]) -> np.ndarray:
         """World-frame velocities for a batch.
@@ -115,4 +126,6 @@ class GuidedDiffusionRobot:
             return self.policy.act(obs, noise=noise)
         obs, noise = pad_rows(obs, noise)
         guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
-        return self.policy.act(obs, guidance=guidance, noise=noise)[:b]
+        # The compiled chain samples the live rows only; the padding is for the encoder's sake there.
+        chain = {"sampler": functools.partial(guided_chain, live_rows=b)} if self.sampler == "compiled" else {}
+        return self.policy.act(obs, guidance=guidance, noise=noise, **chain)[:b]

@@ -226,7 +226,8 @@ class DiffusionActor(nn.Module):
     def sample(self, robot: torch.Tensor, humans: torch.Tensor, mask: torch.Tensor, *,
                schedule: Schedule | None = None, generator: torch.Generator | None = None,
                noise: torch.Tensor | None = None, guidance: Sequence[GuidanceTerm] | None = None,
-               noise_scale: float = 1.0, return_x0_hats: bool = False, on_guided_step=None, repeats: int = 1):
+               noise_scale: float = 1.0, return_x0_hats: bool = False, on_guided_step=None, repeats: int = 1,
+               sampler=sample):
         """Draw `repeats` actions per state (one by default); the encoder runs once per state, not once per
         denoising step or per draw.
 
@@ -236,6 +237,8 @@ class DiffusionActor(nn.Module):
             generator, noise, guidance, noise_scale, return_x0_hats, on_guided_step: see
                 `colson.nets.schedule.sample`.
             repeats: chains per state; the output rows are state-major (row b repeats + j is state b's j-th).
+            sampler: the reverse chain, `sample`'s signature (`colson.guidance.kernel.guided_chain` compiles
+                guided chains).
 
         Returns:
             (B repeats, A) actions in [-1, 1] (and (K, B repeats, A) x0_hats with `return_x0_hats`).
@@ -245,6 +248,6 @@ class DiffusionActor(nn.Module):
         if repeats != 1:
             cond = cond.repeat_interleave(repeats, 0)  # (B repeats, E)
         eps_fn = self.eps_net.bind(cond, schedule)
-        return sample(eps_fn, schedule, (cond.shape[0], self.action_dim), noise=noise, generator=generator,
-                      guidance=guidance, noise_scale=noise_scale, return_x0_hats=return_x0_hats,
-                      on_guided_step=on_guided_step)
+        return sampler(eps_fn, schedule, (cond.shape[0], self.action_dim), noise=noise, generator=generator,
+                       guidance=guidance, noise_scale=noise_scale, return_x0_hats=return_x0_hats,
+                       on_guided_step=on_guided_step)

@@ -23,6 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from colson.guidance import GUIDED_SAMPLERS
 from colson_ros2.conversions import (RobotState, clip_speed, estimate_velocities, goal_frame_angle,
                                      nearest_wall_point, rotate, world_to_body)
 
@@ -59,6 +60,9 @@ class NavigatorConfig:
     """Seed of the sampling noise."""
     torch_threads: int = 1
     """Torch intra-op threads."""
+    guided_sampler: str = "compiled"
+    """compiled (one numba call per action, ~4 ms with guidance) or torch (autograd, ~90 ms); see
+    `colson.guidance.rollout.GuidedDiffusionRobot`."""
 
     def __post_init__(self) -> None:
         for name in ("v_pref", "period", "stale_timeout", "goal_tolerance", "max_pedestrian_speed"):
@@ -71,6 +75,8 @@ class NavigatorConfig:
                 raise ValueError(f"{name} must be a finite number >= 0 (0 turns the term off); got {value!r}")
         if not (isinstance(self.torch_threads, int) and self.torch_threads >= 1):
             raise ValueError(f"torch_threads must be an integer >= 1; got {self.torch_threads!r}")
+        if self.guided_sampler not in GUIDED_SAMPLERS:
+            raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {self.guided_sampler!r}")
 
     @property
     def guidance(self) -> tuple[str, ...]:
@@ -108,7 +114,7 @@ def load_robot(cfg: NavigatorConfig):
     if cfg.policy in api.BUILTIN_POLICIES:
         raise ValueError(f"{cfg.policy!r} needs the simulator's state; the node runs diffusion policies: a shipped "
                          f"name or a .safetensors checkpoint path")
-    robot = api.make_policy(cfg.policy, cfg.guidance, cfg.torch_threads)
+    robot = api.make_policy(cfg.policy, cfg.guidance, cfg.torch_threads, cfg.guided_sampler)
     sim = robot.policy.config.sim
     if sim.kinematics != "holonomic":
         raise ValueError(f"{cfg.policy!r} was trained with {sim.kinematics} kinematics; the node commands a "
