@@ -33,7 +33,7 @@ from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import SimParams
 
 VARIANTS = {"unguided": (), "wall:300": (("wall", 300.0),),
-            "wall:300 companion:50": (("wall", 300.0), ("companion", 50.0))}
+            "wall:300 companion:60": (("wall", 300.0), ("companion", 60.0))}
 
 
 def median_call(robot, obs, crowd, rngs, reps: int) -> float:

@@ -6,6 +6,6 @@ methods:
   - {method: QSM-A, policy: qsm-a}
 seeds: [0, 1, 2]
 scenarios: [corridor_companion]
-guidance: [[], ["wall:300"], ["companion:80"], ["wall:300", "companion:80"], ["wall:300", "companion:50"]]
+guidance: [[], ["wall:300"], ["companion:60"], ["wall:300", "companion:60"]]
 episodes: 500
 split: test

@@ -2,7 +2,8 @@
 # Tables I-IV and the success-vs-pedestrians figure for the shipped policies (plus the ORCA rows from
 # scripts/orca_reference.sh), 500 test cases per cell, then `colson report`.
 #   bash scripts/paper_tables.sh [RESULTS_DIR] [POLICIES...]      default: docs/results qsm-a qsm
-# Guidance weights (chosen on the val split by scripts/select_guidance.sh): WALL_WEIGHT, COMPANION_WEIGHT.
+# Guidance weights (chosen on the val split by scripts/select_guidance.sh): WALL_WEIGHT, COMPANION_WEIGHT;
+# GUIDED_SAMPLER=torch samples guided rows with the autograd sampler instead of the compiled one.
 # TABLES=circle runs only Tables I-II and the figure; TABLES=guidance only Tables III-IV. WORKERS=2: processes.
 set -euo pipefail
 out=${1:-docs/results}
@@ -25,7 +26,7 @@ done
 # Tables III and IV: the main policy, trained without walls and without a companion objective
 main=${policies%% *}
 if [ "$tables" != circle ]; then
-w="--workers ${WORKERS:-1} --episodes 500 --no-progress"
+w="--workers ${WORKERS:-1} --episodes 500 --no-progress --guided-sampler ${GUIDED_SAMPLER:-compiled}"
 colson eval --policy "$main" --method "$(label "$main")" --scenario corridor $w --json "$out/$main-corridor.json" \
   > /dev/null
 colson eval --policy "$main" --method "$(label "$main")" --scenario corridor --guidance "wall:$wall" $w \

@@ -4,7 +4,8 @@ sizes, each episode compared with the first variant's.
 A guided chain kicks the action into one basin of the policy or another (docs/DESIGN.md, "What limits
 guidance"), so a last-bit difference in one action can send the episode elsewhere. Prints, per variant
 (sampler, batch size): success, collisions, timeouts, mean time and Frechet distance; then how many episodes
-leave the first variant's robot path by more than 1 mm, and from which env step (median). The compiled
+leave the robot path of the torch sampler at the first batch size by more than 1 mm, from which env step
+(median), and how many leave the path of the same sampler at the first batch size. The compiled
 sampler computes each row on its own, so its two batch sizes play every case alike; the torch sampler's matrix
 products round differently for other batch sizes.
 
@@ -51,7 +52,7 @@ def main() -> None:
     records = {}
     print(f"{args.policy} | {args.scenario} | {' '.join(args.guidance)} | {args.split} cases 0..{args.episodes - 1}")
     print(f"{'sampler':<9} {'batch':>5} {'success':>8} {'collision':>9} {'timeout':>8} {'time':>6} {'FD':>7} "
-          f"{'left ref.':>9} {'from step':>9}")
+          f"{'off torch':>9} {'from step':>9} {'off own':>7}")
     for sampler, batch in variants:
         robot = api.make_policy(args.policy, tuple(args.guidance), 1, sampler)
         recs = run_episodes(robot, params, cases, split=args.split, batch_size=batch)
@@ -60,9 +61,10 @@ def main() -> None:
         fd = aggregate_social(recs).get("frechet_distance")
         departures = [first_departure(a, b) for a, b in zip(records[variants[0]], recs)]
         left = [d for d in departures if d is not None]
+        own = sum(first_departure(a, b) is not None for a, b in zip(records[sampler, args.batches[0]], recs))
         print(f"{sampler:<9} {batch:>5} {m['success_rate']:>8.1%} {m['collision_rate']:>9.1%} "
-              f"{m['timeout_rate']:>8.1%} {m['nav_time']:>6.2f} {fd if fd is None else f'{fd:.4f}':>7} "
-              f"{len(left):>9} {np.median(left) if left else '-':>9}")
+              f"{m['timeout_rate']:>8.1%} {m['nav_time']:>6.2f} {'-' if fd is None else f'{fd:.4f}':>7} "
+              f"{len(left):>9} {np.median(left) if left else '-':>9} {own:>7}")
 
 
 if __name__ == "__main__":

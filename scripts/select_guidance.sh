@@ -7,6 +7,7 @@
 # CORRIDOR_WIDTH=M and CORRIDOR_OFFSET=M evaluate the corridor at that width and route offset instead of
 # SimParams.corridor_width and corridor_offset. For composed guidance, COMPANION_SCENARIO=corridor_companion
 # sweeps the companion weight in that scenario and WITH="wall:300" adds fixed terms to every companion row.
+# GUIDED_SAMPLER=torch samples with the autograd sampler instead of the compiled one (docs/DESIGN.md).
 set -euo pipefail
 policy=${1:-qsm-a}
 walls=${2:-"0 1 10 30 100 300"}
@@ -14,13 +15,13 @@ companions=${3:-"0 1 3 10 30"}
 [ "$walls" = - ] && walls=""
 [ "$companions" = - ] && companions=""
 episodes=${EPISODES:-100}
-layout=()
-[ -n "${CORRIDOR_WIDTH:-}" ] && layout=(--corridor-width "$CORRIDOR_WIDTH")
-[ -n "${CORRIDOR_OFFSET:-}" ] && layout+=(--corridor-offset "$CORRIDOR_OFFSET")
+opts=(--guided-sampler "${GUIDED_SAMPLER:-compiled}")
+[ -n "${CORRIDOR_WIDTH:-}" ] && opts+=(--corridor-width "$CORRIDOR_WIDTH")
+[ -n "${CORRIDOR_OFFSET:-}" ] && opts+=(--corridor-offset "$CORRIDOR_OFFSET")
 tmp=$(mktemp -d)
 show() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], *[f'{k}={d[k]:.3f}' if isinstance(d.get(k), float) else f'{k}={d.get(k)}' for k in sys.argv[3:]])" "$@"; }
 for w in $walls; do
-  colson eval --policy "$policy" --scenario corridor "${layout[@]}" --split val --episodes "$episodes" \
+  colson eval --policy "$policy" --scenario corridor "${opts[@]}" --split val --episodes "$episodes" \
     --workers "${WORKERS:-1}" --guidance "wall:$w" --no-progress --json "$tmp/w.json" > /dev/null
   show "$tmp/w.json" "corridor wall:$w" success_rate human_collision_rate wall_collision_rate nav_time
 done
@@ -28,7 +29,7 @@ for w in $companions; do
   with=()
   for term in ${WITH:-}; do with+=(--guidance "$term"); done
   colson eval --policy "$policy" --scenario "${COMPANION_SCENARIO:-companion}" --split val --episodes "$episodes" \
-    --workers "${WORKERS:-1}" "${with[@]}" --guidance "companion:$w" --no-progress --json "$tmp/c.json" > /dev/null
+    --workers "${WORKERS:-1}" --guided-sampler "${GUIDED_SAMPLER:-compiled}" "${with[@]}" --guidance "companion:$w" --no-progress --json "$tmp/c.json" > /dev/null
   show "$tmp/c.json" "${COMPANION_SCENARIO:-companion} ${WITH:-}${WITH:+ }companion:$w" success_rate collision_rate \
     wall_collision_rate nav_time frechet_distance
 done

@@ -26,7 +26,7 @@ from colson.config import TrainConfig, from_dict
 from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
 from colson.nets.gaussian import GaussianActor
-from colson.nets.schedule import GuidanceTerm
+from colson.nets.schedule import GuidanceTerm, sample
 from colson.pretrained import PRETRAINED_DIR, SHIPPED
 from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
 
@@ -153,7 +153,7 @@ class DiffusionPolicy(_TrainedPolicy):
         return cls(actor, cfg, seed=seed, name=name, noise_scale=noise_scale)
 
     def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
-            deterministic: bool = True, noise: torch.Tensor | None = None, sampler=None) -> np.ndarray:
+            deterministic: bool = True, noise: torch.Tensor | None = None, sampler=sample) -> np.ndarray:
         """Velocities for a batch of observations with the full T-step chain.
 
         Args:
@@ -162,17 +162,16 @@ class DiffusionPolicy(_TrainedPolicy):
             deterministic: True leaves out the training-time exploration noise; the chain's own noise is drawn
                 from this policy's generator (see `reseed`).
             noise: optional injected chain noise (T + 1, B, 2) for fully deterministic sampling.
-            sampler: the reverse chain (default `colson.nets.schedule.sample`; see `DiffusionActor.sample`).
+            sampler: the reverse chain (see `DiffusionActor.sample`).
 
         Returns:
             (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref.
         """
         t = self._inputs(obs)
-        chain = {} if sampler is None else {"sampler": sampler}
         # Guided sampling differentiates through the chain, which inference tensors cannot do.
         with torch.no_grad() if guidance else torch.inference_mode():
             a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise,
-                                  guidance=guidance, noise_scale=self.noise_scale, **chain)
+                                  guidance=guidance, noise_scale=self.noise_scale, sampler=sampler)
             if not deterministic and self.exploration_std > 0:
                 a = (a + self.exploration_std * torch.randn(a.shape, generator=self.generator)).clamp(-1, 1)
         return action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref)

@@ -44,6 +44,7 @@ import torch
 from colson.guidance import GUIDED_SAMPLERS
 from colson.guidance.costs import build_guidance, check_term
 from colson.guidance.kernel import guided_chain
+from colson.nets.schedule import sample
 
 
 def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: int = 2,
@@ -127,5 +128,5 @@ class GuidedDiffusionRobot:
         obs, noise = pad_rows(obs, noise)
         guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
         # The compiled chain samples the live rows only; the padding is for the encoder's sake there.
-        chain = {"sampler": functools.partial(guided_chain, live_rows=b)} if self.sampler == "compiled" else {}
-        return self.policy.act(obs, guidance=guidance, noise=noise, **chain)[:b]
+        sampler = functools.partial(guided_chain, live_rows=b) if self.sampler == "compiled" else sample
+        return self.policy.act(obs, guidance=guidance, noise=noise, sampler=sampler)[:b]
