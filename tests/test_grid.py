@@ -39,6 +39,18 @@ def test_a_fixed_policy_takes_seeds_as_sampling_seeds_only():
     assert grid._eval_spec(g.cells[0], g).train_seed is None  # the result takes the checkpoint's own seed
 
 
+def test_the_guided_sampler_names_guided_cells_only():
+    spec = {"methods": [{"method": "QSM-A", "policy": "qsm-a"}], "guidance": [[], ["wall:300"]]}
+    compiled, torch_ = grid.parse_grid(spec), grid.parse_grid(spec | {"guided_sampler": "torch"})
+    (plain, guided), (plain_t, guided_t) = compiled.cells, torch_.cells
+    assert plain.guided_sampler is None and plain.name == plain_t.name  # no sampler touches an unguided cell
+    assert (guided.guided_sampler, guided_t.guided_sampler) == ("compiled", "torch") and guided.name != guided_t.name
+    assert "--guided-sampler torch" in guided_t.command() and "--guided-sampler" not in plain.command()
+    assert grid._eval_spec(guided_t, torch_).guided_sampler == "torch"
+    with pytest.raises(grid.GridError, match="grid key 'guided_sampler' must be one of compiled, torch; got 'jit'"):
+        grid.parse_grid(spec | {"guided_sampler": "jit"})
+
+
 def test_scenario_default_crowd_and_a_single_value_for_a_list():
     g = grid.parse_grid({"methods": "orca", "scenarios": ["corridor", "circle_crossing"]})
     assert [(c.scenario, c.humans) for c in g.cells] == [("corridor", 3), ("circle_crossing", 5)]

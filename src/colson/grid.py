@@ -17,6 +17,7 @@ Eval spec (only `methods` is required; lists may be given as a single value):
     humans: [5, 10]                # default: the scenario's crowd (SCENARIO_HUMANS: corridor 3, else 4-5)
     scenarios: [circle_crossing]
     guidance: [[], ["wall:1.0"]]   # each entry is one variant: a list of NAME[:WEIGHT] terms
+    guided_sampler: compiled       # or torch (colson eval --guided-sampler); part of a guided cell's name
     episodes: 500
     first_case: 0
     split: test
@@ -53,13 +54,14 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from colson.guidance import GUIDED_SAMPLERS
 from colson.io import atomic_write_json, atomic_write_text
 from colson.sim.state import HUMAN_MODELS, SCENARIO_HUMANS, SCENARIOS, SPLITS, SimParams
 
 MODES = ("eval", "train")
 EVAL_KEYS = ("mode", "methods", "seeds", "human_models", "visibility", "humans", "scenarios", "guidance",
-             "episodes", "first_case", "split", "eval_seed", "workers", "batch_size", "torch_threads",
-             "cpus_per_cell")
+             "guided_sampler", "episodes", "first_case", "split", "eval_seed", "workers", "batch_size",
+             "torch_threads", "cpus_per_cell")
 TRAIN_KEYS = ("mode", "methods", "seeds", "config", "train_episodes", "cpus_per_cell")
 METHOD_KEYS = ("method", "policy")
 VISIBILITY = {"visible": True, "invisible": False}
@@ -97,6 +99,8 @@ class Cell:
     config_digest: str | None = None
     """Train mode: hash of that file's text, so an edited config names a new cell."""
     train_episodes: int | None = None
+    guided_sampler: str | None = None
+    """Guided eval cells: compiled or torch (`colson eval --guided-sampler`); None where no sampler is guided."""
 
     @property
     def name(self) -> str:
@@ -104,6 +108,8 @@ class Cell:
         fields = asdict(self)
         if self.config_digest is not None:
             del fields["config"]  # the file's content names the cell, not where it was read from
+        if self.guided_sampler is None:
+            del fields["guided_sampler"]  # unguided cells keep the names they had before the field existed
         ident = json.dumps(fields, sort_keys=True, separators=(",", ":"))
         digest = hashlib.sha1(ident.encode()).hexdigest()[:8]
         if self.mode == "train":
@@ -136,6 +142,8 @@ class Cell:
             args += ["--train-seed", str(self.seed)]
         for term in self.guidance:
             args += ["--guidance", term]
+        if self.guided_sampler is not None:
+            args += ["--guided-sampler", self.guided_sampler]
         return shlex.join(args)
 
 
@@ -308,6 +316,9 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
         except ValueError as exc:
             raise GridError(f"grid key 'guidance': {exc}") from None
         variants.append(terms)
+    sampler = spec.get("guided_sampler", "compiled")
+    if sampler not in GUIDED_SAMPLERS:
+        raise GridError(f"grid key 'guided_sampler' must be one of {', '.join(GUIDED_SAMPLERS)}; got {sampler!r}")
     split = spec.get("split", "test")
     if split not in SPLITS:
         raise GridError(f"grid key 'split' must be one of {', '.join(SPLITS)}; got {split!r}")
@@ -328,7 +339,8 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
                     seed=seed if "{seed}" in policy else None, scenario=scenario, human_model=model, visible=visible,
                     humans=(SCENARIO_HUMANS[scenario] if n is None else n), guidance=guidance,
                     episodes=episodes, first_case=first_case, split=split,
-                    eval_seed=seed if eval_seed is None else eval_seed)
+                    eval_seed=seed if eval_seed is None else eval_seed,
+                    guided_sampler=sampler if guidance else None)
         try:
             _eval_spec(cell, Grid(cells=()))  # range checks of EvalSpec and SimParams, up front
         except ValueError as exc:
@@ -361,7 +373,7 @@ def _eval_spec(cell: Cell, grid: Grid):
     return api.EvalSpec(policy=cell.policy, sim=sim, episodes=cell.episodes, first_case=cell.first_case,
                         split=cell.split, seed=cell.eval_seed, guidance=cell.guidance, workers=grid.workers,
                         batch_size=grid.batch_size, torch_threads=grid.torch_threads, method=cell.method,
-                        train_seed=cell.seed)
+                        train_seed=cell.seed, guided_sampler=cell.guided_sampler or "compiled")
 
 
 def result_path(cell: Cell, out_dir: str | os.PathLike) -> Path:
