@@ -98,6 +98,8 @@ def test_refuses_what_it_cannot_compile():
     with torch.no_grad():
         with pytest.raises(ValueError, match="diagnostics"):
             actor.sample(t.robot, t.humans, t.mask, guidance=terms, sampler=guided_chain, return_x0_hats=True)
+        with pytest.raises(ValueError, match="BoundNoiseNet"):
+            guided_chain(lambda x, j: x, actor.schedule, (2, 2), guidance=terms)
         with pytest.raises(ValueError, match="colson.guidance.costs terms"):
             actor.sample(t.robot, t.humans, t.mask, sampler=guided_chain,
                          guidance=[(lambda x0, k: x0.square().sum(-1), 1.0)])

@@ -182,6 +182,9 @@ def guided_chain(eps_fn, schedule, shape, *, noise=None, generator=None, guidanc
                       return_x0_hats=return_x0_hats, dtype=dtype, on_guided_step=on_guided_step)
     if return_x0_hats or on_guided_step is not None:
         raise ValueError("the compiled guided chain has no per-step diagnostics; use colson.nets.schedule.sample")
+    if not all(hasattr(eps_fn, a) for a in ("bias", "w_x", "hidden", "w_out", "b_out")):
+        raise ValueError("the compiled guided chain needs the noise network's weights (a BoundNoiseNet, from "
+                         "NoiseNet.bind); use colson.nets.schedule.sample for other eps functions")
     if shape[1] != 2:
         raise ValueError(f"the compiled guided chain takes 2-D actions; got action_dim {shape[1]}")
     if any(not hasattr(fn, "kernel_term") for fn, _ in guidance):
