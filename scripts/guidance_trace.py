@@ -3,10 +3,10 @@
 Rolls the guided policy on one case for STEP env steps exactly as `colson eval --seed SEED --guided-sampler S`
 plays that case (the same per-case noise; with torch, the same padded guided batch), then re-runs the chain at
 that observation with the same noise on the torch sampler, whose per-step hook gives the diagnostics (equal to
-the compiled chain to float32 rounding), and prints, every few denoising steps, the iterate x_k, the clean-action estimate x0_hat, the cost
-J and its weighted gradient at x0_hat (first term only), the gradient the sampler applies (all terms, taken
-through the noise network to x_k), their cosine, and the applied shift sigma^g_k * grad: a negative cosine means
-the network's Jacobian turns the step against the cost.
+the compiled chain to float32 rounding), and prints, every few denoising steps, the iterate x_k, the
+clean-action estimate x0_hat, the cost J and its weighted gradient at x0_hat (first term only), the gradient the
+sampler applies (all terms, taken through the noise network to x_k), their cosine, and the applied shift
+sigma^g_k * grad: a negative cosine means the network's Jacobian turns the step against the cost.
 
     python scripts/guidance_trace.py --scenario corridor --guidance wall:100 --case 0 --step 12
 """

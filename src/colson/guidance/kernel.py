@@ -1,7 +1,7 @@
 """The guided reverse chain as one compiled loop (numba), for one-robot latency.
 
 The torch sampler (`colson.nets.schedule.sample`) back-propagates through the noise network with autograd at
-each of the T steps: about 90 ms per action for one robot (benchmarks/guidance_latency.py), a third of the
+each of the T steps: about 83 ms per action for one robot (benchmarks/guidance_latency.py), a third of the
 0.25 s control period, nearly all of it op dispatch. Here the same steps run per row in one call, with the
 backward pass through the network and the costs' gradients written out (x the iterate, k its chain position,
 s0 = sqrt(abar_k), s1 = sqrt(1 - abar_k)):
@@ -27,12 +27,12 @@ Each row is computed on its own, so given its network condition a case's actions
 its batch or worker: a one-robot ROS 2 node and a 500-case evaluation play a case alike. (The condition comes
 from torch's encoder, whose products round alike from four rows up; `GuidedDiffusionRobot` pads short batches
 to GUIDED_MIN_ROWS for it and samples only the live rows here. The torch sampler's own chain still rounds
-differently between batch sizes.) Network arithmetic is float32 like
-torch's, the costs and the backward pass float64; actions equal the torch sampler's to float32 rounding
-(tests/guidance/test_kernel.py holds it as the oracle), which guided rollouts amplify into other episodes
-(docs/DESIGN.md, "Guided sampler"). It is the default (`GuidedDiffusionRobot(sampler="compiled")`, `colson eval
---guided-sampler`); at a few hundred rows torch's matrix products would be faster, but evaluation's time goes
-mostly elsewhere.
+differently between batch sizes.) Network arithmetic is float32 like torch's, the costs and the backward pass
+float64; actions equal the torch sampler's to float32 rounding (tests/guidance/test_kernel.py holds it as the
+oracle), which guided rollouts amplify into other episodes (docs/DESIGN.md, "Guided sampler"). It is the default
+(`GuidedDiffusionRobot(sampler="compiled")`, `colson eval --guided-sampler`). Rows run one after another, so at a
+few hundred rows torch's matrix products are faster (2.7x at 256 rows; a 500-case guided evaluation takes 1.6x
+as long): the price of the exactness.
 """
 
 from __future__ import annotations
