@@ -30,9 +30,8 @@ to GUIDED_MIN_ROWS for it and samples only the live rows here. The torch sampler
 differently between batch sizes.) Network arithmetic is float32 like torch's, the costs and the backward pass
 float64; actions equal the torch sampler's to float32 rounding (tests/guidance/test_kernel.py holds it as the
 oracle), which guided rollouts amplify into other episodes (docs/DESIGN.md, "Guided sampler"). It is the default
-(`GuidedDiffusionRobot(sampler="compiled")`, `colson eval --guided-sampler`). Rows run one after another, so at a
-few hundred rows torch's matrix products are faster (2.7x at 256 rows; a 500-case guided evaluation takes 1.6x
-as long): the price of the exactness.
+(`GuidedDiffusionRobot(sampler="compiled")`, `colson eval --guided-sampler`): 32x the torch sampler's speed for
+one robot, 1.2x at 256 rows.
 """
 
 from __future__ import annotations
@@ -44,8 +43,27 @@ import numpy as np
 import torch
 
 from colson.guidance.costs import WALL_EPS, WALL_TERM
-from colson.nets.chain_kernel import mish, mish_grad
 from colson.nets.schedule import sample
+
+
+@nb.njit(cache=True, inline="always")
+def _mish_keep(v):
+    """(mish(v), e), e = exp(max(v, -20)) kept for `_mish_grad_from` (1.0 where v > 20, where neither uses it).
+    The operations of the unguided kernel's mish (`colson.nets.chain_kernel`): x p / (p + 2), p = e (e + 2)."""
+    if v > 20.0:
+        return v, 1.0
+    e = math.exp(max(v, -20.0))
+    p = e * (e + 2.0)
+    return v * p / (p + 2.0), e
+
+
+@nb.njit(cache=True, inline="always")
+def _mish_grad_from(v, e):
+    """d mish / dv = p / (p + 2) + v 4 e (e + 1) / (p + 2)^2 from the exp that `_mish_keep` kept (1 above 20)."""
+    if v > 20.0:
+        return 1.0
+    p = e * (e + 2.0)
+    return p / (p + 2.0) + v * 4.0 * e * (e + 1.0) / ((p + 2.0) * (p + 2.0))
 
 
 @nb.njit(cache=True, inline="always")
@@ -88,16 +106,18 @@ def _wall_grad_v(wa, wb, va, vb, radius, dt):
 
 
 @nb.njit(cache=True)
-def _run(x, rows, w_x, weights, biases, w_out, b_out, s0, s1, sig_g, coef_x0, coef_xk, z, steps,
+def _run(x, rows, w_x, weights, weights_t, biases, w_out, b_out, s0, s1, sig_g, coef_x0, coef_xk, z, steps,
          kinds, term_w, vecs, masks, radius, dts, v_prefs):
-    """x (B, 2) x_K, updated in place; rows (K, B, H0); z (K, B, 2) scaled noise in execution order; steps (K,);
-    per term t: kinds[t], term_w[t], vecs (T, B, 2), masks (T, B), radius, dts, v_prefs (T,)."""
+    """x (B, 2) x_K, updated in place; rows (K, B, H0); weights (H_in, H_out) and weights_t, their transposes;
+    z (K, B, 2) scaled noise in execution order; steps (K,); per term t: kinds[t], term_w[t], vecs (T, B, 2),
+    masks (T, B), radius, dts, v_prefs (T,)."""
     n_rows = x.shape[0]
     n_hidden = len(weights)
     width = w_x.shape[1]
     for w in weights:
         width = max(width, w.shape[1])
     pre = np.empty((n_hidden + 1, width), np.float32)  # pre-activations p_l, kept for the backward pass
+    ex = np.empty((n_hidden + 1, width), np.float64)  # and their exps
     sizes = np.empty(n_hidden + 1, np.int64)
     h = np.empty(width, np.float32)
     acc = np.empty(width, np.float32)
@@ -110,7 +130,7 @@ def _run(x, rows, w_x, weights, biases, w_out, b_out, s0, s1, sig_g, coef_x0, co
             for o in range(n):
                 p = rows[j, b, o] + x[b, 0] * w_x[0, o] + x[b, 1] * w_x[1, o]
                 pre[0, o] = p
-                h[o] = mish(p)
+                h[o], ex[0, o] = _mish_keep(p)
             sizes[0] = n
             for layer in range(n_hidden):
                 w = weights[layer]
@@ -122,7 +142,7 @@ def _run(x, rows, w_x, weights, biases, w_out, b_out, s0, s1, sig_g, coef_x0, co
                         acc[o] += hi * w[i, o]
                 for o in range(n_out):
                     pre[layer + 1, o] = acc[o]
-                    h[o] = mish(acc[o])
+                    h[o], ex[layer + 1, o] = _mish_keep(acc[o])
                 n = n_out
                 sizes[layer + 1] = n
             e0, e1 = b_out[0], b_out[1]
@@ -144,16 +164,19 @@ def _run(x, rows, w_x, weights, biases, w_out, b_out, s0, s1, sig_g, coef_x0, co
                 ga += term_w[t] * (j00 * gva + j01 * gvb)
                 gb += term_w[t] * (j01 * gva + j11 * gvb)
             for k in range(n):  # backward: d_L
-                d[k] = (w_out[k, 0] * ga + w_out[k, 1] * gb) * mish_grad(pre[n_hidden, k])
+                d[k] = (w_out[k, 0] * ga + w_out[k, 1] * gb) * _mish_grad_from(pre[n_hidden, k], ex[n_hidden, k])
             for layer in range(n_hidden - 1, -1, -1):
-                w = weights[layer]
+                # d_in = W d, each d_in[i] summed over o in order; o outermost so that the n_in sums advance
+                # side by side (contiguous in W^T) instead of one long dependent chain each.
+                wt = weights_t[layer]
                 n_in, n_out = sizes[layer], sizes[layer + 1]
+                d_in[:n_in] = 0.0
+                for o in range(n_out):
+                    do = d[o]
+                    for i in range(n_in):
+                        d_in[i] += wt[o, i] * do
                 for i in range(n_in):
-                    s = 0.0
-                    for o in range(n_out):
-                        s += w[i, o] * d[o]
-                    d_in[i] = s * mish_grad(pre[layer, i])
-                d[:n_in] = d_in[:n_in]
+                    d[i] = d_in[i] * _mish_grad_from(pre[layer, i], ex[layer, i])
             jt0, jt1 = 0.0, 0.0  # J_eps^T g
             for k in range(sizes[0]):
                 jt0 += w_x[0, k] * d[k]
@@ -208,11 +231,13 @@ def guided_chain(eps_fn, schedule, shape, *, noise=None, generator=None, guidanc
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     hidden_w = nb.typed.List([f32(w) for _, w in eps_fn.hidden]) if eps_fn.hidden else \
         nb.typed.List.empty_list(nb.float32[:, ::1])
+    hidden_t = nb.typed.List([f32(w.t()) for _, w in eps_fn.hidden]) if eps_fn.hidden else \
+        nb.typed.List.empty_list(nb.float32[:, ::1])
     hidden_b = nb.typed.List([f32(b) for b, _ in eps_fn.hidden]) if eps_fn.hidden else \
         nb.typed.List.empty_list(nb.float32[::1])
     out = np.full(shape, np.nan, np.float32)
-    out[:live] = _run(f32(noise[0, :live]).copy(), f32(eps_fn.bias[:, :live]), f32(eps_fn.w_x), hidden_w, hidden_b,
-                      f32(eps_fn.w_out), f32(eps_fn.b_out), f64(abar.sqrt()), f64((1.0 - abar).sqrt()),
+    out[:live] = _run(f32(noise[0, :live]).copy(), f32(eps_fn.bias[:, :live]), f32(eps_fn.w_x), hidden_w,
+                      hidden_t, hidden_b, f32(eps_fn.w_out), f32(eps_fn.b_out), f64(abar.sqrt()), f64((1.0 - abar).sqrt()),
                       f64(schedule.guidance_sigmas), f64(schedule.coef_x0), f64(schedule.coef_xk),
                       f32(scaled[:, :live]), np.ascontiguousarray(steps.numpy()), np.asarray(kinds, np.int64),
                       f64(weights), f64(np.stack(vecs)[:, :live]), np.ascontiguousarray(np.stack(masks)[:, :live]),

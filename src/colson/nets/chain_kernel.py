@@ -25,7 +25,7 @@ machine at one torch thread the kernel is still ahead at B = 16 (benchmarks/trai
 
 
 @nb.njit(cache=True, inline="always")
-def mish(v):
+def _mish(v):
     # x tanh(softplus(x)) = x p / (p + 2) with p = e^x (e^x + 2): one exp instead of exp, log1p and tanh.
     # Above 20 mish is x to float32 precision (torch's softplus threshold), below -20 it is 0 to 1e-7.
     if v > 20.0:
@@ -33,16 +33,6 @@ def mish(v):
     n = math.exp(max(v, -20.0))
     p = n * (n + 2.0)
     return v * p / (p + 2.0)
-
-
-@nb.njit(cache=True, inline="always")
-def mish_grad(v):
-    """d mish / dv = p / (p + 2) + v 4 e^v (e^v + 1) / (p + 2)^2, p as in `mish`, clamped like it (float64)."""
-    if v > 20.0:
-        return 1.0
-    n = math.exp(max(v, -20.0))
-    p = n * (n + 2.0)
-    return p / (p + 2.0) + v * 4.0 * n * (n + 1.0) / ((p + 2.0) * (p + 2.0))
 
 
 @nb.njit(cache=True, inline="always")
@@ -55,7 +45,7 @@ def _dense_mish(h, n_in, w, bias, out):
         for o in range(n_out):
             out[o] += hi * w[i, o]
     for o in range(n_out):
-        out[o] = mish(out[o])
+        out[o] = _mish(out[o])
     return n_out
 
 

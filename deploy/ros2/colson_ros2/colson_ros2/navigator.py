@@ -61,7 +61,7 @@ class NavigatorConfig:
     torch_threads: int = 1
     """Torch intra-op threads."""
     guided_sampler: str = "compiled"
-    """compiled (one numba call per action, ~4 ms with guidance) or torch (autograd, ~90 ms); see
+    """compiled (one numba call per action, ~3 ms with guidance) or torch (autograd, ~90 ms); see
     `colson.guidance.rollout.GuidedDiffusionRobot`."""
 
     def __post_init__(self) -> None:
