@@ -144,3 +144,17 @@ def test_train_names_the_algorithms_and_refuses_a_config_of_another(tmp_path):
     r = CliRunner().invoke(main, ["train", "--algo", "awac", "--config", config, "--out", str(tmp_path / "run")])
     assert r.exit_code != 0 and "is for algo 'qsm-a', not 'awac'" in r.output
     assert not (tmp_path / "run").exists()
+
+
+def test_guided_sampler_option_of_eval_and_render(tmp_path):
+    out = tmp_path / "g.json"
+    res = CliRunner().invoke(main, ["eval", "--scenario", "corridor", "--guidance", "wall:300", "--episodes", "2",
+                                    "--guided-sampler", "torch", "--json", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["config"]["guided_sampler"] == "torch"
+    res = CliRunner().invoke(main, ["render", "--scenario", "corridor", "--guidance", "wall:300", "--compare",
+                                    "--guided-sampler", "compiled", "--out", str(tmp_path / "c.png")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "c.png").stat().st_size > 0
+    res = CliRunner().invoke(main, ["eval", "--guidance", "wall:300", "--guided-sampler", "jit"])
+    assert res.exit_code != 0 and "compiled" in res.output and "torch" in res.output

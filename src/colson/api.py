@@ -251,13 +251,13 @@ def render_record(record: EpisodeRecord, path, title: str | None = None) -> Path
 
 
 def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], compare: bool, seed: int,
-           out: Path) -> list[Path]:
+           out: Path, guided_sampler: str = "compiled") -> list[Path]:
     """Play one test case and draw it; with `compare`, the unguided and guided runs side by side."""
     from colson.eval import render as r
     from colson.eval.rollouts import run_episodes
 
     def play(terms):
-        return run_episodes(make_policy(policy, terms), sim, [case], seed=seed)[0]
+        return run_episodes(make_policy(policy, terms, guided_sampler=guided_sampler), sim, [case], seed=seed)[0]
 
     if compare:
         if not guidance:

@@ -158,11 +158,13 @@ def report_cmd(results_dir, out):
 @click.option("--case", type=int, default=0, show_default=True, help="Test case to draw.")
 @click.option("--guidance", multiple=True, help="NAME[:WEIGHT]; with --compare, drawn beside the unguided run.")
 @click.option("--compare/--no-compare", default=False, help="Guided and unguided side by side.")
+@click.option("--guided-sampler", type=click.Choice(GUIDED_SAMPLERS), default="compiled", show_default=True,
+              help="As for eval.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(dir_okay=False), required=True,
               help="PNG/SVG/PDF picture, or GIF/MP4 animation (not with --compare).")
 def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, case,
-               guidance, compare, seed, out):
+               guidance, compare, guided_sampler, seed, out):
     """Draw an episode's trajectories, or animate it (by the --out suffix)."""
     from colson import api
 
@@ -170,7 +172,8 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
         api.check_output_path(out, "--out", api.STILL_SUFFIXES if compare else
                               api.STILL_SUFFIXES + api.ANIMATION_SUFFIXES)
         sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset)
-        paths = api.render(policy or api.DEFAULT_POLICY, sim, case, tuple(guidance), compare, seed, Path(out))
+        paths = api.render(policy or api.DEFAULT_POLICY, sim, case, tuple(guidance), compare, seed, Path(out),
+                           guided_sampler)
     except USER_ERRORS as exc:
         _fail(exc)
     for p in paths:
