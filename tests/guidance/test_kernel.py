@@ -9,7 +9,7 @@ import torch
 from colson.algos.common import obs_to_tensors
 from colson.guidance.costs import build_guidance, companion_cost, wall_cost
 from colson.guidance.kernel import guided_chain
-from colson.guidance.rollout import GuidedDiffusionRobot, row_noise
+from colson.guidance.rollout import GuidedDiffusionRobot
 from colson.nets.denoiser import DenoiserConfig, DiffusionActor
 from colson.nets.gnn import GNNConfig
 from colson.nets.schedule import sample
@@ -23,7 +23,7 @@ def steep_actor(hidden=(32, 32), seed: int = 0) -> DiffusionActor:
     torch.manual_seed(seed)
     actor = DiffusionActor(DenoiserConfig(hidden=tuple(hidden), num_steps=K), GNNConfig(hidden=16, embed=8, layers=1))
     with torch.no_grad():
-        actor.eps_net.out.weight.mul_(10.0)  # a score as steep as a trained one, so the gradient turns round
+        actor.eps_net.out.weight.mul_(10.0)  # a steeper score, nearer a trained one's
         actor.eps_net.out.bias.uniform_(-0.5, 0.5)
     return actor
 
@@ -117,8 +117,6 @@ def test_guided_robot_compiled_matches_and_keeps_the_speed_bound():
     assert np.array_equal(got, GuidedDiffusionRobot(policy, terms).act(obs, None, CROWD, rngs(b)))  # the default
     with pytest.raises(ValueError, match="guided sampler must be one of compiled, torch"):
         GuidedDiffusionRobot(policy, terms, sampler="jit")
-    noise = row_noise(rngs(b), K)  # the same per-row draws the robot takes
-    assert noise.shape == (K + 1, b, 2)
 
 
 def test_costs_carry_their_kernel_inputs():
