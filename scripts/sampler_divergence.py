@@ -57,7 +57,7 @@ def main() -> None:
         robot = api.make_policy(args.policy, tuple(args.guidance), 1, sampler)
         recs = run_episodes(robot, params, cases, split=args.split, batch_size=batch)
         records[sampler, batch] = recs
-        m = aggregate(recs, params.time_limit, 1.0)
+        m = aggregate(recs, params.time_limit)
         fd = aggregate_social(recs).get("frechet_distance")
         departures = [first_departure(a, b) for a, b in zip(records[variants[0]], recs)]
         left = [d for d in departures if d is not None]

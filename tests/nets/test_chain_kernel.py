@@ -48,3 +48,21 @@ def test_chains_that_need_gradients_stay_on_torch():
     robot, humans, mask = torch.randn(1, 5), torch.randn(1, 2, 4), torch.ones(1, 2, dtype=torch.bool)
     a = actor.sample(robot, humans, mask, generator=torch.Generator().manual_seed(0))  # autograd on
     assert a.requires_grad
+
+
+def test_packed_weights_follow_in_place_updates(monkeypatch):
+    # The kernels' weights are packed once per parameter version: an optimiser step must reach them.
+    actor = _actor([32, 32])
+    robot, humans, mask = torch.randn(2, 5), torch.randn(2, 3, 4), torch.ones(2, 3, dtype=torch.bool)
+    noise = torch.randn(101, 2, 2, generator=torch.Generator().manual_seed(1))
+    with torch.inference_mode():
+        before = actor.sample(robot, humans, mask, noise=noise)
+    with torch.no_grad():
+        actor.eps_net.hidden[0].weight.mul_(-1.0)
+        actor.eps_net.out.bias.add_(0.3)
+    with torch.inference_mode():
+        after = actor.sample(robot, humans, mask, noise=noise)
+        monkeypatch.setattr(BoundNoiseNet, "compiled_max_batch", 0)
+        reference = actor.sample(robot, humans, mask, noise=noise)
+    assert not torch.allclose(before, after, atol=1e-3)
+    assert torch.allclose(after, reference, atol=1e-4)

@@ -30,8 +30,8 @@ to GUIDED_MIN_ROWS for it and samples only the live rows here. The torch sampler
 differently between batch sizes.) Network arithmetic is float32 like torch's, the costs and the backward pass
 float64; actions equal the torch sampler's to float32 rounding (tests/guidance/test_kernel.py holds it as the
 oracle), which guided rollouts amplify into other episodes (docs/DESIGN.md, "Guided sampler"). It is the default
-(`GuidedDiffusionRobot(sampler="compiled")`, `colson eval --guided-sampler`): 32x the torch sampler's speed for
-one robot, 1.2x at 256 rows.
+(`GuidedDiffusionRobot(sampler="compiled")`, `colson eval --guided-sampler`): 45x the torch sampler's speed for
+one robot, 1.1x at 256 rows.
 """
 
 from __future__ import annotations
@@ -205,7 +205,7 @@ def guided_chain(eps_fn, schedule, shape, *, noise=None, generator=None, guidanc
                       return_x0_hats=return_x0_hats, dtype=dtype, on_guided_step=on_guided_step)
     if return_x0_hats or on_guided_step is not None:
         raise ValueError("the compiled guided chain has no per-step diagnostics; use colson.nets.schedule.sample")
-    if not all(hasattr(eps_fn, a) for a in ("bias", "w_x", "hidden", "w_out", "b_out")):
+    if not hasattr(eps_fn, "kernel_weights"):
         raise ValueError("the compiled guided chain needs the noise network's weights (a BoundNoiseNet, from "
                          "NoiseNet.bind); use colson.nets.schedule.sample for other eps functions")
     if shape[1] != 2:
@@ -224,20 +224,14 @@ def guided_chain(eps_fn, schedule, shape, *, noise=None, generator=None, guidanc
     steps = torch.arange(num - 1, -1, -1)
     scaled = noise[1:] * (schedule.sigmas[steps] * noise_scale).view(num, 1, 1).to(noise.dtype)  # (K, B, 2)
     abar = schedule.alphas_bar.to(torch.float64)
-    kinds, weights, vecs, masks, radius, dts, v_prefs = zip(*((*fn.kernel_term[:1], w, *fn.kernel_term[1:])
-                                                             for fn, w in guidance))
-    f32 = lambda a: np.ascontiguousarray(a.detach().numpy() if isinstance(a, torch.Tensor) else a,  # noqa: E731
-                                         dtype=np.float32)
+    kinds, vecs, masks, radius, dts, v_prefs = zip(*(fn.kernel_term for fn, _ in guidance))
+    weights = [w for _, w in guidance]
+    net = eps_fn.kernel_weights()
+    f32 = lambda t: np.ascontiguousarray(t.detach().numpy(), dtype=np.float32)  # noqa: E731
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-    hidden_w = nb.typed.List([f32(w) for _, w in eps_fn.hidden]) if eps_fn.hidden else \
-        nb.typed.List.empty_list(nb.float32[:, ::1])
-    hidden_t = nb.typed.List([f32(w.t()) for _, w in eps_fn.hidden]) if eps_fn.hidden else \
-        nb.typed.List.empty_list(nb.float32[:, ::1])
-    hidden_b = nb.typed.List([f32(b) for b, _ in eps_fn.hidden]) if eps_fn.hidden else \
-        nb.typed.List.empty_list(nb.float32[::1])
     out = np.full(shape, np.nan, np.float32)
-    out[:live] = _run(f32(noise[0, :live]).copy(), f32(eps_fn.bias[:, :live]), f32(eps_fn.w_x), hidden_w,
-                      hidden_t, hidden_b, f32(eps_fn.w_out), f32(eps_fn.b_out), f64(abar.sqrt()), f64((1.0 - abar).sqrt()),
+    out[:live] = _run(f32(noise[0, :live]).copy(), f32(eps_fn.bias[:, :live]), net.w_x, net.weights, net.weights_t,
+                      net.biases, net.w_out, net.b_out, f64(abar.sqrt()), f64((1.0 - abar).sqrt()),
                       f64(schedule.guidance_sigmas), f64(schedule.coef_x0), f64(schedule.coef_xk),
                       f32(scaled[:, :live]), np.ascontiguousarray(steps.numpy()), np.asarray(kinds, np.int64),
                       f64(weights), f64(np.stack(vecs)[:, :live]), np.ascontiguousarray(np.stack(masks)[:, :live]),

@@ -14,6 +14,8 @@ the BLAS-backed torch path catches up (`CHAIN_KERNEL_MAX_BATCH`).
 from __future__ import annotations
 
 import math
+import weakref
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -74,17 +76,60 @@ def _run(x, rows, w_x, weights, biases, w_out, fast_x, fast_eps, z, steps):
     return x
 
 
-def run_chain(x: np.ndarray, rows: np.ndarray, w_x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]],
-              w_out: np.ndarray, fast_x: np.ndarray, fast_eps: np.ndarray, z: np.ndarray,
-              steps: np.ndarray) -> np.ndarray:
+class KernelWeights(NamedTuple):
+    """A noise network's weights as the compiled chains take them: float32, C-contiguous, input-major."""
+
+    w_x: np.ndarray
+    """(A, H0) first-layer action weights."""
+    weights: nb.typed.List
+    """(H_in, H_out) of each hidden layer after the first."""
+    weights_t: nb.typed.List
+    """Their transposes (H_out, H_in), for backward passes (`colson.guidance.kernel`)."""
+    biases: nb.typed.List
+    """(H_out,) of each hidden layer after the first."""
+    w_out: np.ndarray
+    """(H_L, A) output weights."""
+    b_out: np.ndarray
+    """(A,) output bias."""
+
+
+_PACKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def kernel_weights(net) -> KernelWeights:
+    """`net`'s (a `colson.nets.denoiser.NoiseNet`) weights packed for the kernels, rebuilt only when a parameter
+    has changed since (torch bumps a tensor's version at every in-place update: optimiser steps, load_state_dict,
+    target updates; not writes through `.data`). Building the typed lists at every call cost about a tenth of a
+    one-robot action."""
+    params = [net.in_x.weight, *(t for layer in net.hidden for t in (layer.weight, layer.bias)), net.out.weight,
+              net.out.bias]
+    key = tuple(p._version for p in params)
+    hit = _PACKED.get(net)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    f32 = lambda t: np.ascontiguousarray(t.detach().numpy(), dtype=np.float32)  # noqa: E731
+    layers = list(net.hidden)
+
+    def typed(arrays, kind):
+        return nb.typed.List(arrays) if arrays else nb.typed.List.empty_list(kind)
+
+    packed = KernelWeights(w_x=f32(net.in_x.weight.t()),
+                           weights=typed([f32(layer.weight.t()) for layer in layers], nb.float32[:, ::1]),
+                           weights_t=typed([f32(layer.weight) for layer in layers], nb.float32[:, ::1]),
+                           biases=typed([f32(layer.bias) for layer in layers], nb.float32[::1]),
+                           w_out=f32(net.out.weight.t()), b_out=f32(net.out.bias))
+    _PACKED[net] = (key, packed)
+    return packed
+
+
+def run_chain(x: np.ndarray, rows: np.ndarray, net: KernelWeights, fast_x: np.ndarray, fast_eps: np.ndarray,
+              z: np.ndarray, steps: np.ndarray) -> np.ndarray:
     """Run the fused unguided chain.
 
     Args:
         x: (B, A) x_K.
         rows: (K, B, H0) first-layer bias per chain position and row (time table + condition).
-        w_x: (A, H0) first-layer action weights, input-major.
-        layers: (weight (H_in, H_out), bias (H_out,)) of each hidden layer after the first, input-major.
-        w_out: (H_L, A) output weights (the output bias is folded into z).
+        net: the network's weights (`kernel_weights`); the output bias is folded into z.
         fast_x, fast_eps: (K,) folded step coefficients.
         z: (K, B, A) per-step noise scaled by sigma, plus fast_eps * output bias, in execution order.
         steps: (K,) int64 chain position of each execution step.
@@ -93,7 +138,5 @@ def run_chain(x: np.ndarray, rows: np.ndarray, w_x: np.ndarray, layers: list[tup
         (B, A) float32 actions x_0 in [-1, 1].
     """
     f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
-    weights = nb.typed.List([f32(w) for w, _ in layers]) if layers else nb.typed.List.empty_list(nb.float32[:, ::1])
-    biases = nb.typed.List([f32(b) for _, b in layers]) if layers else nb.typed.List.empty_list(nb.float32[::1])
-    return _run(f32(x).copy(), f32(rows), f32(w_x), weights, biases, f32(w_out), f32(fast_x), f32(fast_eps),
+    return _run(f32(x).copy(), f32(rows), net.w_x, net.weights, net.biases, net.w_out, f32(fast_x), f32(fast_eps),
                 f32(z), np.ascontiguousarray(steps, dtype=np.int64))

@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from colson.nets.chain_kernel import CHAIN_KERNEL_MAX_BATCH, run_chain
+from colson.nets.chain_kernel import CHAIN_KERNEL_MAX_BATCH, KernelWeights, kernel_weights, run_chain
 from colson.nets.gnn import CrowdGNN, GNNConfig
 from colson.nets.schedule import GuidanceTerm, Schedule, sample
 
@@ -176,6 +176,7 @@ class BoundNoiseNet:
     """
 
     def __init__(self, net: NoiseNet, cond: torch.Tensor, schedule: Schedule):
+        self.net = net
         table = net.cached_time_table(schedule)
         bias = table.unsqueeze(1) + net.in_c(cond).unsqueeze(0)  # (K, B, H0)
         self.bias = bias
@@ -204,11 +205,15 @@ class BoundNoiseNet:
     compiled_max_batch = CHAIN_KERNEL_MAX_BATCH
     """Batches up to this size run the whole chain in one compiled call (`compiled_chain`)."""
 
+    def kernel_weights(self) -> KernelWeights:
+        """The network's weights as the numba kernels take them, packed once per parameter version."""
+        return kernel_weights(self.net)
+
     def compiled_chain(self, x: torch.Tensor, z: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         """All fused steps in one numba call (`colson.nets.chain_kernel`); z (K, B, A) includes the offsets."""
         np_ = lambda t: t.detach().numpy()  # noqa: E731
-        out = run_chain(np_(x), np_(self.bias), np_(self.w_x), [(np_(w), np_(b)) for b, w in self.hidden],
-                        np_(self.w_out), np_(self.fast_x_t), np_(self.fast_eps_t), np_(z), np_(steps))
+        out = run_chain(np_(x), np_(self.bias), self.kernel_weights(), np_(self.fast_x_t), np_(self.fast_eps_t),
+                        np_(z), np_(steps))
         return torch.from_numpy(out)
 
 
