@@ -92,7 +92,7 @@ class GuidedDiffusionRobot:
             exactly the unguided actions under the same noise.
         name: label for reports (default: the policy's).
         sampler: one of GUIDED_SAMPLERS. "compiled" (`colson.guidance.kernel`) computes each row on its own, so
-            a case plays the same whatever its batch or worker, and takes about a thirtieth of the torch
+            a case plays the same whatever its batch or worker, and takes under a fortieth of the torch
             sampler's time for one robot; "torch" differentiates with autograd, on at least GUIDED_MIN_ROWS
             rows. The two agree to float32 rounding, which guided rollouts amplify into other episodes.
     """
