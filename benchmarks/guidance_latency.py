@@ -6,11 +6,12 @@ forward and backward passes of all steps in one numba call. Prints, per batch si
 (the full 100-step chain) and actions/s without guidance and, on each sampler, with the wall term and with
 wall + companion: the ratio to unguided, the compiled sampler's speed-up over torch, the largest difference
 between the two samplers' actions (float32 rounding) and for one robot the share of the control period
-(dt = 0.25 s) a guided action takes.
+(dt = 0.25 s) a guided action takes. With --samples N, a last line per batch size times the best-of-N policy
+(N compiled guided chains per robot, wall + companion, the cheapest executed) against one chain.
 Observations are the first step of the corridor_companion test cases, so both terms have their inputs; one torch
 thread, as `colson eval` and the ROS 2 node run it. Warm-up excluded; the median of several calls.
 
-    PYTHONPATH=src python benchmarks/guidance_latency.py [--batch 1 8 256] [--reps 10] [--profile]
+    PYTHONPATH=src python benchmarks/guidance_latency.py [--batch 1 8 256] [--reps 10] [--samples 4] [--profile]
 
 --profile then prints cProfile's top entries for torch-sampler guided calls (wall:300) at the first batch size:
 where a guided step's time goes (the autograd backward, the cost function's operations, the sampler loop).
@@ -51,6 +52,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 256])
     parser.add_argument("--reps", type=int, default=10)
     parser.add_argument("--policy", default="qsm-a")
+    parser.add_argument("--samples", type=int, default=1, help="also time N guided chains per robot (N > 1)")
     parser.add_argument("--profile", action="store_true", help="cProfile guided calls at the first batch size")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -58,14 +60,14 @@ def main() -> None:
     params = SimParams.for_scenario("corridor_companion")
     print(f"policy {args.policy}, {policy.actor.schedule.num_steps}-step chain, load average "
           f"{os.getloadavg()[0]:.2f}")
-    print(f"{'B':>4} {'guidance':<22} {'sampler':<9} {'ms / call':>10} {'actions/s':>10} {'x unguided':>11} "
+    print(f"{'B':>4} {'guidance':<26} {'sampler':<9} {'ms / call':>10} {'actions/s':>10} {'x unguided':>11} "
           f"{'vs torch':>9} {'max |diff|':>11}")
     for b in args.batch:
         env = BatchedCrowdEnv(params, b, split="test")
         obs = env.reset()
         rngs = [np.random.default_rng(i) for i in range(b)]
         base = median_call(GuidedDiffusionRobot(policy, ()), obs, env.crowd, rngs, args.reps)
-        print(f"{b:>4} {'unguided':<22} {'':<9} {1e3 * base:>10.1f} {b / base:>10.0f} {1.0:>10.1f}x")
+        print(f"{b:>4} {'unguided':<26} {'':<9} {1e3 * base:>10.1f} {b / base:>10.0f} {1.0:>10.1f}x")
         for name, terms in list(VARIANTS.items())[1:]:
             torch_seconds, torch_actions = None, None
             for sampler in ("torch", "compiled"):
@@ -79,8 +81,16 @@ def main() -> None:
                     speedup = f"{torch_seconds / seconds:.1f}x"
                     diff = f"{np.abs(actions - torch_actions).max():.1e}"
                 share = f"  {seconds / params.dt:.0%} of dt" if b == 1 else ""
-                print(f"{b:>4} {name:<22} {sampler:<9} {1e3 * seconds:>10.1f} {b / seconds:>10.0f} "
+                print(f"{b:>4} {name:<26} {sampler:<9} {1e3 * seconds:>10.1f} {b / seconds:>10.0f} "
                       f"{seconds / base:>10.1f}x {speedup:>9} {diff:>11}{share}")
+        if args.samples > 1:
+            name = list(VARIANTS)[-1]
+            one = median_call(GuidedDiffusionRobot(policy, VARIANTS[name]), obs, env.crowd, rngs, args.reps)
+            many = median_call(GuidedDiffusionRobot(policy, VARIANTS[name], samples=args.samples), obs, env.crowd,
+                               rngs, args.reps)
+            share = f"  {many / params.dt:.0%} of dt" if b == 1 else ""
+            print(f"{b:>4} {name + f' x{args.samples}':<26} {'compiled':<9} {1e3 * many:>10.1f} {b / many:>10.0f} "
+                  f"{many / base:>10.1f}x {'':>9} {'':>11}  {many / one:.1f}x one chain{share}")
     if args.profile:
         b = args.batch[0]
         env = BatchedCrowdEnv(params, b, split="test")

@@ -4,6 +4,8 @@
 #   bash scripts/paper_tables.sh [RESULTS_DIR] [POLICIES...]      default: docs/results qsm-a qsm
 # Guidance weights (chosen on the val split by scripts/select_guidance.sh): WALL_WEIGHT, COMPANION_WEIGHT;
 # GUIDED_SAMPLER=torch samples guided rows with the autograd sampler instead of the compiled one.
+# COMPANION_BEST_OF=N and COMPANION_BEST_OF_WEIGHT=W add a Table IV row of N guided chains per robot, the
+# cheapest executed (colson eval --guidance-samples; its weight chosen at that N), beside the paper's one-chain row.
 # TABLES=circle runs only Tables I-II and the figure; TABLES=guidance only Tables III-IV. WORKERS=2: processes.
 set -euo pipefail
 out=${1:-docs/results}
@@ -35,5 +37,11 @@ colson eval --policy "$main" --method "$(label "$main")" --scenario companion $w
   > /dev/null
 colson eval --policy "$main" --method "$(label "$main")" --scenario companion --guidance "companion:$companion" $w \
   --json "$out/$main-companion-guided.json" > /dev/null
+if [ -n "${COMPANION_BEST_OF:-}" ]; then
+  colson eval --policy "$main" --method "$(label "$main")" --scenario companion \
+    --guidance "companion:${COMPANION_BEST_OF_WEIGHT:?COMPANION_BEST_OF needs COMPANION_BEST_OF_WEIGHT}" \
+    --guidance-samples "$COMPANION_BEST_OF" $w --json "$out/$main-companion-guided-best-of-$COMPANION_BEST_OF.json" \
+    > /dev/null
+fi
 fi
 colson report "$out"

@@ -7,7 +7,9 @@
 # CORRIDOR_WIDTH=M and CORRIDOR_OFFSET=M evaluate the corridor at that width and route offset instead of
 # SimParams.corridor_width and corridor_offset. For composed guidance, COMPANION_SCENARIO=corridor_companion
 # sweeps the companion weight in that scenario and WITH="wall:300" adds fixed terms to every companion row.
-# GUIDED_SAMPLER=torch samples with the autograd sampler instead of the compiled one (docs/DESIGN.md).
+# GUIDED_SAMPLER=torch samples with the autograd sampler instead of the compiled one (docs/DESIGN.md);
+# SAMPLES=N draws N guided chains per robot and executes the cheapest (colson eval --guidance-samples).
+# The shipped weights were chosen with EPISODES=1000, the whole val split (docs/DESIGN.md, "Weights").
 set -euo pipefail
 policy=${1:-qsm-a}
 walls=${2:-"0 1 10 30 100 300"}
@@ -15,7 +17,8 @@ companions=${3:-"0 1 3 10 30"}
 [ "$walls" = - ] && walls=""
 [ "$companions" = - ] && companions=""
 episodes=${EPISODES:-100}
-opts=(--guided-sampler "${GUIDED_SAMPLER:-compiled}")
+chains=(--guided-sampler "${GUIDED_SAMPLER:-compiled}" --guidance-samples "${SAMPLES:-1}")
+opts=("${chains[@]}")
 [ -n "${CORRIDOR_WIDTH:-}" ] && opts+=(--corridor-width "$CORRIDOR_WIDTH")
 [ -n "${CORRIDOR_OFFSET:-}" ] && opts+=(--corridor-offset "$CORRIDOR_OFFSET")
 tmp=$(mktemp -d)
@@ -29,7 +32,7 @@ for w in $companions; do
   with=()
   for term in ${WITH:-}; do with+=(--guidance "$term"); done
   colson eval --policy "$policy" --scenario "${COMPANION_SCENARIO:-companion}" --split val --episodes "$episodes" \
-    --workers "${WORKERS:-1}" --guided-sampler "${GUIDED_SAMPLER:-compiled}" "${with[@]}" --guidance "companion:$w" --no-progress --json "$tmp/c.json" > /dev/null
+    --workers "${WORKERS:-1}" "${chains[@]}" "${with[@]}" --guidance "companion:$w" --no-progress --json "$tmp/c.json" > /dev/null
   show "$tmp/c.json" "${COMPANION_SCENARIO:-companion} ${WITH:-}${WITH:+ }companion:$w" success_rate collision_rate \
     wall_collision_rate nav_time frechet_distance
 done

@@ -158,3 +158,18 @@ def test_guided_sampler_option_of_eval_and_render(tmp_path):
     assert (tmp_path / "c.png").stat().st_size > 0
     res = CliRunner().invoke(main, ["eval", "--guidance", "wall:300", "--guided-sampler", "jit"])
     assert res.exit_code != 0 and "compiled" in res.output and "torch" in res.output
+
+
+def test_guidance_samples_option_of_eval_and_render(tmp_path):
+    out = tmp_path / "g.json"
+    res = CliRunner().invoke(main, ["eval", "--scenario", "corridor", "--guidance", "wall:300", "--episodes", "2",
+                                    "--guidance-samples", "3", "--json", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["config"]["guidance_samples"] == 3
+    res = CliRunner().invoke(main, ["render", "--scenario", "corridor", "--guidance", "wall:300",
+                                    "--guidance-samples", "2", "--out", str(tmp_path / "c.png")])
+    assert res.exit_code == 0, res.output
+    for cmd in (["eval", "--episodes", "2"], ["render", "--out", str(tmp_path / "d.png")]):
+        res = CliRunner().invoke(main, [*cmd, "--guidance", "wall:300", "--guidance-samples", "0"])
+        assert res.exit_code != 0
+        assert "--guidance-samples (guidance_samples) must be an integer >= 1; got 0" in res.output

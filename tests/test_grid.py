@@ -51,6 +51,19 @@ def test_the_guided_sampler_names_guided_cells_only():
         grid.parse_grid(spec | {"guided_sampler": "jit"})
 
 
+def test_guidance_samples_name_best_of_n_guided_cells_only():
+    spec = {"methods": [{"method": "QSM-A", "policy": "qsm-a"}], "guidance": [[], ["wall:300"]]}
+    one, four = grid.parse_grid(spec), grid.parse_grid(spec | {"guidance_samples": 4})
+    assert one.cells == grid.parse_grid(spec | {"guidance_samples": 1}).cells  # 1 is the default, names unchanged
+    (plain, guided), (plain4, guided4) = one.cells, four.cells
+    assert plain4.guidance_samples is None and plain4.name == plain.name
+    assert guided4.guidance_samples == 4 and guided4.name != guided.name
+    assert "--guidance-samples 4" in guided4.command() and "--guidance-samples" not in guided.command()
+    assert grid._eval_spec(guided4, four).guidance_samples == 4
+    with pytest.raises(grid.GridError, match="grid key 'guidance_samples' needs integers >= 1; got 0"):
+        grid.parse_grid(spec | {"guidance_samples": 0})
+
+
 def test_scenario_default_crowd_and_a_single_value_for_a_list():
     g = grid.parse_grid({"methods": "orca", "scenarios": ["corridor", "circle_crossing"]})
     assert [(c.scenario, c.humans) for c in g.cells] == [("corridor", 3), ("circle_crossing", 5)]

@@ -61,6 +61,9 @@ class EvalSpec:
     guided_sampler: str = "compiled"
     """compiled or torch (`colson.guidance.rollout.GuidedDiffusionRobot`): guided chains compiled, each case
     independent of its batch and worker, or through autograd (the oracle; earlier releases' rows)."""
+    guidance_samples: int = 1
+    """Guided chains per robot, the one of lowest weighted guidance cost executed (1: the paper's sampler;
+    `colson.guidance.rollout.GuidedDiffusionRobot`)."""
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
@@ -84,6 +87,9 @@ class EvalSpec:
         parse_guidance(self.guidance)
         if self.guided_sampler not in GUIDED_SAMPLERS:
             raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {self.guided_sampler!r}")
+        if isinstance(self.guidance_samples, bool) or not (isinstance(self.guidance_samples, int)
+                                                           and self.guidance_samples >= 1):
+            raise ValueError(f"guidance_samples must be an integer >= 1; got {self.guidance_samples!r}")
 
 
 def parse_guidance(terms) -> list[tuple[str, float]]:
@@ -107,8 +113,9 @@ def parse_guidance(terms) -> list[tuple[str, float]]:
 
 
 def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 1,
-                guided_sampler: str = "compiled"):
-    """Build a robot policy for rollouts from a name or a checkpoint path (guided_sampler: see EvalSpec)."""
+                guided_sampler: str = "compiled", guidance_samples: int = 1):
+    """Build a robot policy for rollouts from a name or a checkpoint path (guided_sampler and guidance_samples:
+    see EvalSpec)."""
     if name in BUILTIN_POLICIES:
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only, not to {name!r}")
@@ -132,13 +139,14 @@ def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 
     if isinstance(policy, BestOfNPolicy) and guidance:
         raise ValueError(f"guidance is not available for {name!r} ({policy.config.algo}), whose action is the best "
                          f"of several chains by Q")
-    return GuidedDiffusionRobot(policy, parse_guidance(guidance), name=name, sampler=guided_sampler)
+    return GuidedDiffusionRobot(policy, parse_guidance(guidance), name=name, sampler=guided_sampler,
+                                samples=guidance_samples)
 
 
 def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[EpisodeRecord]]:
     """Run an evaluation; returns (result object as written to JSON, episode records)."""
     factory = functools.partial(make_policy, spec.policy, tuple(spec.guidance), spec.torch_threads,
-                                spec.guided_sampler)
+                                spec.guided_sampler, spec.guidance_samples)
     robot = factory()  # fail early, in this process, on a bad policy name or checkpoint
     train_seed = spec.train_seed
     if train_seed is None and hasattr(robot, "policy"):  # a trained policy knows its own training seed
@@ -159,7 +167,8 @@ def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[Episode
         "policy": spec.policy, "method": spec.method or spec.policy, "seed": train_seed,
         "human_model": spec.sim.human_model, "visible": spec.sim.robot_visible, "humans": spec.sim.num_humans,
         "scenario": spec.sim.scenario, "guidance": " ".join(spec.guidance) or None,
-        **({"guided_sampler": spec.guided_sampler} if spec.guidance else {}), "episodes": spec.episodes,
+        **({"guided_sampler": spec.guided_sampler, "guidance_samples": spec.guidance_samples} if spec.guidance
+           else {}), "episodes": spec.episodes,
         "first_case": spec.first_case, "split": spec.split, "eval_seed": spec.seed,
         "command": " ".join(shlex.quote(a) for a in ["colson", *sys.argv[1:]]) if sys.argv else None,
         "sim": asdict(spec.sim),
@@ -251,13 +260,14 @@ def render_record(record: EpisodeRecord, path, title: str | None = None) -> Path
 
 
 def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], compare: bool, seed: int,
-           out: Path, guided_sampler: str = "compiled") -> list[Path]:
+           out: Path, guided_sampler: str = "compiled", guidance_samples: int = 1) -> list[Path]:
     """Play one test case and draw it; with `compare`, the unguided and guided runs side by side."""
     from colson.eval import render as r
     from colson.eval.rollouts import run_episodes
 
     def play(terms):
-        return run_episodes(make_policy(policy, terms, guided_sampler=guided_sampler), sim, [case], seed=seed)[0]
+        robot = make_policy(policy, terms, guided_sampler=guided_sampler, guidance_samples=guidance_samples)
+        return run_episodes(robot, sim, [case], seed=seed)[0]
 
     if compare:
         if not guidance:

@@ -16,7 +16,8 @@ from colson.sim.state import HUMAN_MODELS, KINEMATICS, SCENARIOS, SPLITS
 # Library messages name config fields; on the command line the options are what the user typed.
 _OPTION_OF_FIELD = {"num_humans": "--humans", "first_case": "--first-case", "episodes": "--episodes",
                     "batch_size": "--batch-size", "torch_threads": "--torch-threads", "workers": "--workers",
-                    "corridor_width": "--corridor-width", "corridor_offset": "--corridor-offset"}
+                    "corridor_width": "--corridor-width", "corridor_offset": "--corridor-offset",
+                    "guidance_samples": "--guidance-samples"}
 _FIELD = re.compile(r"(" + "|".join(_OPTION_OF_FIELD) + r")\b")
 # What a failing command may raise for bad input or a bad file (CheckpointError is a RuntimeError, OSError
 # covers an output path through an existing file or a folder that cannot be written).
@@ -73,6 +74,8 @@ def main():
 @click.option("--guidance", multiple=True, help="NAME[:WEIGHT], repeatable: wall, companion.")
 @click.option("--guided-sampler", type=click.Choice(GUIDED_SAMPLERS), default="compiled", show_default=True,
               help="Guided chains compiled (each case independent of its batch) or through torch autograd.")
+@click.option("--guidance-samples", type=int, default=1, show_default=True,
+              help="Guided chains per robot; the one whose action has the lowest weighted guidance cost is executed.")
 @click.option("--workers", type=int, default=1, show_default=True)
 @click.option("--batch-size", type=int, default=256, show_default=True)
 @click.option("--torch-threads", type=int, default=1, show_default=True, help="Per process, diffusion policies.")
@@ -85,7 +88,7 @@ def main():
               help="Draw the first episode's trajectories to this PNG/SVG/PDF.")
 @click.option("--progress/--no-progress", default=True)
 def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, episodes,
-             first_case, split, guidance, guided_sampler, workers, batch_size, torch_threads, seed, method,
+             first_case, split, guidance, guided_sampler, guidance_samples, workers, batch_size, torch_threads, seed, method,
              train_seed, json_path, csv_path, render_path, progress):
     """Evaluate a robot policy and print every metric."""
     from colson import api
@@ -100,7 +103,7 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
                             episodes=episodes, first_case=first_case, split=split, seed=seed,
                             guidance=tuple(guidance), workers=workers, batch_size=batch_size,
                             torch_threads=torch_threads, method=method, train_seed=train_seed,
-                            guided_sampler=guided_sampler)
+                            guided_sampler=guided_sampler, guidance_samples=guidance_samples)
         result, records = api.evaluate(spec, progress=progress)
         api.write_results(result, records, json_path, csv_path)
         if render_path:
@@ -160,11 +163,12 @@ def report_cmd(results_dir, out):
 @click.option("--compare/--no-compare", default=False, help="Guided and unguided side by side.")
 @click.option("--guided-sampler", type=click.Choice(GUIDED_SAMPLERS), default="compiled", show_default=True,
               help="As for eval.")
+@click.option("--guidance-samples", type=int, default=1, show_default=True, help="As for eval.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(dir_okay=False), required=True,
               help="PNG/SVG/PDF picture, or GIF/MP4 animation (not with --compare).")
 def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, case,
-               guidance, compare, guided_sampler, seed, out):
+               guidance, compare, guided_sampler, guidance_samples, seed, out):
     """Draw an episode's trajectories, or animate it (by the --out suffix)."""
     from colson import api
 
@@ -173,7 +177,7 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
                               api.STILL_SUFFIXES + api.ANIMATION_SUFFIXES)
         sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset)
         paths = api.render(policy or api.DEFAULT_POLICY, sim, case, tuple(guidance), compare, seed, Path(out),
-                           guided_sampler)
+                           guided_sampler, guidance_samples)
     except USER_ERRORS as exc:
         _fail(exc)
     for p in paths:

@@ -18,6 +18,7 @@ Eval spec (only `methods` is required; lists may be given as a single value):
     scenarios: [circle_crossing]
     guidance: [[], ["wall:1.0"]]   # each entry is one variant: a list of NAME[:WEIGHT] terms
     guided_sampler: compiled       # or torch (colson eval --guided-sampler); part of a guided cell's name
+    guidance_samples: 1            # guided chains per robot (colson eval --guidance-samples)
     episodes: 500
     first_case: 0
     split: test
@@ -60,7 +61,7 @@ from colson.sim.state import HUMAN_MODELS, SCENARIO_HUMANS, SCENARIOS, SPLITS, S
 
 MODES = ("eval", "train")
 EVAL_KEYS = ("mode", "methods", "seeds", "human_models", "visibility", "humans", "scenarios", "guidance",
-             "guided_sampler", "episodes", "first_case", "split", "eval_seed", "workers", "batch_size",
+             "guided_sampler", "guidance_samples", "episodes", "first_case", "split", "eval_seed", "workers", "batch_size",
              "torch_threads", "cpus_per_cell")
 TRAIN_KEYS = ("mode", "methods", "seeds", "config", "train_episodes", "cpus_per_cell")
 METHOD_KEYS = ("method", "policy")
@@ -101,6 +102,8 @@ class Cell:
     train_episodes: int | None = None
     guided_sampler: str | None = None
     """Guided eval cells: compiled or torch (`colson eval --guided-sampler`); None where no sampler is guided."""
+    guidance_samples: int | None = None
+    """Guided eval cells with best-of-N chains (`colson eval --guidance-samples`); None: one chain."""
 
     @property
     def name(self) -> str:
@@ -110,6 +113,8 @@ class Cell:
             del fields["config"]  # the file's content names the cell, not where it was read from
         if self.guided_sampler is None:
             del fields["guided_sampler"]  # unguided cells keep the names they had before the field existed
+        if self.guidance_samples is None:
+            del fields["guidance_samples"]  # so do one-chain cells
         ident = json.dumps(fields, sort_keys=True, separators=(",", ":"))
         digest = hashlib.sha1(ident.encode()).hexdigest()[:8]
         if self.mode == "train":
@@ -144,6 +149,8 @@ class Cell:
             args += ["--guidance", term]
         if self.guided_sampler is not None:
             args += ["--guided-sampler", self.guided_sampler]
+        if self.guidance_samples is not None:
+            args += ["--guidance-samples", str(self.guidance_samples)]
         return shlex.join(args)
 
 
@@ -319,6 +326,7 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
     sampler = spec.get("guided_sampler", "compiled")
     if sampler not in GUIDED_SAMPLERS:
         raise GridError(f"grid key 'guided_sampler' must be one of {', '.join(GUIDED_SAMPLERS)}; got {sampler!r}")
+    samples = _int("guidance_samples", spec.get("guidance_samples", 1), low=1)
     split = spec.get("split", "test")
     if split not in SPLITS:
         raise GridError(f"grid key 'split' must be one of {', '.join(SPLITS)}; got {split!r}")
@@ -340,7 +348,8 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
                     humans=(SCENARIO_HUMANS[scenario] if n is None else n), guidance=guidance,
                     episodes=episodes, first_case=first_case, split=split,
                     eval_seed=seed if eval_seed is None else eval_seed,
-                    guided_sampler=sampler if guidance else None)
+                    guided_sampler=sampler if guidance else None,
+                    guidance_samples=samples if guidance and samples > 1 else None)
         try:
             _eval_spec(cell, Grid(cells=()))  # range checks of EvalSpec and SimParams, up front
         except ValueError as exc:
@@ -373,7 +382,8 @@ def _eval_spec(cell: Cell, grid: Grid):
     return api.EvalSpec(policy=cell.policy, sim=sim, episodes=cell.episodes, first_case=cell.first_case,
                         split=cell.split, seed=cell.eval_seed, guidance=cell.guidance, workers=grid.workers,
                         batch_size=grid.batch_size, torch_threads=grid.torch_threads, method=cell.method,
-                        train_seed=cell.seed, guided_sampler=cell.guided_sampler or "compiled")
+                        train_seed=cell.seed, guided_sampler=cell.guided_sampler or "compiled",
+                        guidance_samples=cell.guidance_samples or 1)
 
 
 def result_path(cell: Cell, out_dir: str | os.PathLike) -> Path:

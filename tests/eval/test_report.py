@@ -123,6 +123,23 @@ def test_composed_guidance_table(tmp_path):
     assert "Col-W [%]" in md and "FD [m]" in md and "**0.00 ± 0.00**" in line and "**1.43 ± 0.00**" in line
 
 
+def test_a_best_of_n_guided_run_is_a_row_of_its_own(tmp_path):
+    d = tmp_path / "r"
+    for name, samples, fd in (("one", None, 1.5), ("four", 4, 1.4), ("one_again", 1, 1.5)):
+        obj = result("QSM-A", seed=21, scenario="companion", guidance="companion:60", frechet_distance=fd)
+        if samples is not None:
+            obj["config"]["guidance_samples"] = samples
+        obj["config"]["eval_seed"] = 1 if name == "one_again" else 0
+        dump(d, f"{name}.json", obj)
+    dump(d, "off.json", result("QSM-A", seed=21, scenario="companion", frechet_distance=2.4))
+    write_report(d, tmp_path / "out")
+    md = (tmp_path / "out" / "table4_companion.md").read_text()
+    rows = [li for li in md.splitlines() if li.startswith("| w/")]
+    assert len(rows) == 3  # w/o; companion:60 (1 and absent: one row, its sampling seeds pooled); best-of-4
+    assert any(li.startswith("| w/ guidance (companion:60 best-of-4)") and "**1.40" in li for li in rows)
+    assert any(li.startswith("| w/ guidance (companion:60) ") and "1.50" in li for li in rows)
+
+
 def test_success_figure_and_training_curves(tmp_path):
     d = tmp_path / "r"
     for method in ("QSM", "DIPO"):
@@ -178,6 +195,7 @@ def test_missing_and_empty_directories(tmp_path):
         (lambda o: o["config"].update(human_model="rvo2"), "config 'human_model' must be one of orca, sf"),
         (lambda o: o["config"].update(seed=1.5), "config 'seed' must be an integer or null"),
         (lambda o: o["config"].update(humans=-1), "config 'humans' must be an integer >= 0"),
+        (lambda o: o["config"].update(guidance_samples=0), "config 'guidance_samples' must be an integer >= 1"),
     ],
 )
 def test_bad_keys_and_types_name_the_file(tmp_path, mutate, message):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from types import SimpleNamespace
 
@@ -11,10 +12,12 @@ import torch
 
 from colson.algos.common import obs_to_tensors
 from colson.config import TrainConfig
-from colson.guidance.costs import companion_cost, wall_cost
+from colson.guidance.costs import build_guidance, companion_cost, wall_cost
+from colson.guidance.kernel import guided_chain
 from colson.guidance.rollout import GuidedDiffusionRobot, row_noise
 from colson.nets.denoiser import DenoiserConfig, DiffusionActor
 from colson.nets.gnn import GNNConfig
+from colson.nets.schedule import sample
 from colson.policy import DiffusionPolicy
 from colson.sim.state import Observation, SimParams
 
@@ -251,3 +254,45 @@ def test_composed_terms_both_steer_where_both_inputs_exist(actor):
     for guided in (wall, companion, both):
         assert np.abs(guided - unguided).max() > 1e-2
     assert np.abs(both - wall).max() > 1e-2 and np.abs(both - companion).max() > 1e-2
+
+
+
+@pytest.mark.parametrize("sampler", ["compiled", "torch"])
+def test_best_of_n_executes_the_chain_of_lowest_weighted_cost(actor, sampler):
+    b, n = 4, 3
+    policy = make_policy(actor)
+    obs = make_obs(b, seed=9, wall_point=0.5 * directions(b, 13), target_prev_pos=directions(b, 14))
+    terms = [("wall", 5.0), ("companion", 2.0)]
+    chosen = GuidedDiffusionRobot(policy, terms, sampler=sampler, samples=n).act(obs, None, CROWD, rngs(b))
+    # Every chain on its own rows: row i n + j is robot i's j-th chain, with that chain's noise.
+    rows = np.repeat(np.arange(b), n)
+    many = obs[rows]
+    chain = functools.partial(guided_chain, live_rows=b * n) if sampler == "compiled" else sample
+    chains = policy.act(many, guidance=build_guidance(terms, many, PARAMS), noise=row_noise(rngs(b), K, samples=n),
+                        sampler=chain)
+    a = torch.as_tensor(chains)  # v_pref = 1: velocities are actions
+    cost = (5.0 * wall_cost(many.robot_pos, many.wall_point, PARAMS.robot_radius, PARAMS.dt, 1.0)(a, 0)
+            + 2.0 * companion_cost(many.robot_pos, many.target_prev_pos, PARAMS.dt, 1.0)(a, 0)).numpy()
+    best = cost.reshape(b, n).argmin(axis=1)
+    assert np.ptp(cost.reshape(b, n), axis=1).min() > 1e-3  # the chains differ, so the choice is real
+    np.testing.assert_array_equal(chosen, chains.reshape(b, n, 2)[np.arange(b), best])
+    assert not np.array_equal(best, np.zeros(b))  # not merely the first chain
+
+
+def test_best_of_n_keeps_zero_weights_exact_and_rows_batch_independent(actor):
+    b = 5
+    policy = make_policy(actor)
+    obs = make_obs(b, seed=10, wall_point=0.6 * directions(b, 15), target_prev_pos=directions(b, 16))
+    base = policy.act(obs, noise=row_noise(rngs(b), K))
+    np.testing.assert_array_equal(
+        GuidedDiffusionRobot(policy, [("wall", 0.0)], samples=4).act(obs, None, CROWD, rngs(b)), base)
+    robot = GuidedDiffusionRobot(policy, [("wall", 5.0), ("companion", 2.0)], samples=4)
+    together = robot.act(obs, None, CROWD, rngs(b))
+    alone = np.concatenate([robot.act(obs[i:i + 1], None, CROWD, rngs(1, first=i)) for i in range(b)])
+    np.testing.assert_array_equal(together, alone)
+
+
+@pytest.mark.parametrize("samples", [0, -1, 2.0, True])
+def test_best_of_n_refuses_a_bad_chain_count(actor, samples):
+    with pytest.raises(ValueError, match="guidance_samples must be an integer >= 1"):
+        GuidedDiffusionRobot(make_policy(actor), [("wall", 1.0)], samples=samples)

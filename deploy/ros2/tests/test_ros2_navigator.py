@@ -142,6 +142,9 @@ def test_tiny_policy_with_guidance_gives_bounded_finite_commands(tiny_policy):
     assert not np.allclose(plain, guided)
     torch_sampler = run(wall_weight=1.0, companion_weight=2.0, guided_sampler="torch")  # the oracle, to rounding
     np.testing.assert_allclose(guided, torch_sampler, atol=1e-5)
+    best_of_4 = run(wall_weight=1.0, companion_weight=2.0, guidance_samples=4)
+    assert np.isfinite(best_of_4).all() and (np.linalg.norm(best_of_4, axis=1) <= 0.5 + 1e-9).all()
+    np.testing.assert_array_equal(best_of_4, run(wall_weight=1.0, companion_weight=2.0, guidance_samples=4))
 
 
 def test_policies_the_node_cannot_run_are_refused(tmp_path):
@@ -156,3 +159,5 @@ def test_policies_the_node_cannot_run_are_refused(tmp_path):
     assert NavigatorConfig(wall_weight=1.5).guidance == ("wall:1.5",)
     with pytest.raises(ValueError, match="guided_sampler must be one of compiled, torch"):
         NavigatorConfig(guided_sampler="jit")
+    with pytest.raises(ValueError, match="guidance_samples must be an integer >= 1"):
+        NavigatorConfig(guidance_samples=0)

@@ -71,6 +71,8 @@ class RunConfig:
     humans: int
     scenario: str
     guidance: str | None
+    """The terms, e.g. "wall:300"; with " best-of-N" appended for runs of N guided chains per robot
+    (`guidance_samples` in the file, optional, 1 where absent)."""
     episodes: int
     first_case: int
     command: str | None
@@ -143,9 +145,14 @@ def _validate(path: Path, obj) -> Result:
     eval_seed = config.get("eval_seed", 0)
     if not _is_int(eval_seed):
         raise ReportError(f"{path}: config 'eval_seed' must be an integer; got {eval_seed!r}")
+    samples = config.get("guidance_samples", 1)
+    if not (_is_int(samples) and samples >= 1):
+        raise ReportError(f"{path}: config 'guidance_samples' must be an integer >= 1; got {samples!r}")
+    fields = {k: config[k] for k in _CONFIG_CHECKS}
+    if fields["guidance"] is not None and samples > 1:  # a best-of-N guided run is a row of its own
+        fields["guidance"] = f"{fields['guidance']} best-of-{samples}"
     metrics = {k: v for k, v in obj.items() if k != "config"}
-    return Result(path=path, metrics=metrics,
-                  config=RunConfig(**{k: config[k] for k in _CONFIG_CHECKS}, eval_seed=eval_seed))
+    return Result(path=path, metrics=metrics, config=RunConfig(**fields, eval_seed=eval_seed))
 
 
 def load_results(results_dir: Path) -> list[Result]:

@@ -153,6 +153,17 @@ def companion_cost(robot_pos, target_prev_pos, dt: float, v_pref: float) -> Cost
     return cost_fn
 
 
+def weighted_cost(guidance: Sequence[GuidanceTerm], actions) -> np.ndarray:
+    """sum_j w_j J_j of final actions (B, 2), in action units as the costs take x0_hat: what a best-of-N guided
+    policy (`colson.guidance.rollout.GuidedDiffusionRobot`, samples > 1) ranks its chains by."""
+    a = torch.as_tensor(np.asarray(actions, dtype=np.float64))
+    total = torch.zeros(a.shape[0], dtype=torch.float64)
+    with torch.no_grad():
+        for cost_fn, weight in guidance:
+            total += weight * cost_fn(a, 0)
+    return total.numpy()
+
+
 def check_term(name: str, weight) -> tuple[str, float]:
     """Validate one (name, weight) guidance term; returns it with the weight as a float."""
     weight = float(weight)

@@ -29,6 +29,12 @@ How Algorithms 2 and 3 are read where they are misprinted or loose:
   the clipped posterior std of the DDPM reference code (see `colson.nets.schedule`, sigma^g). Under QSM that last
   network step alone pulls the action back to the critic's maximum and undid the guidance of all earlier steps.
 
+Beyond the paper, a guided policy may draw `samples` guided chains per robot and execute the one whose action
+has the lowest weighted cost sum_j w_j J_j (ties to the first chain). The gradient step cannot slow a robot whose
+x0_hat lies outside the unit disc, where the clip of Eq. (0) of `costs` passes only the gradient's tangential
+part (docs/DESIGN.md, "Guidance", (4)); ranking whole chains by the cost itself needs no gradient.
+samples = 1 (the default) is the paper's sampler.
+
 Evaluation samples the chain without the training-time exploration noise (`DiffusionPolicy.act`'s
 deterministic=True); the chain's own noise stays, drawn per row.
 """
@@ -42,7 +48,7 @@ import numpy as np
 import torch
 
 from colson.guidance import GUIDED_SAMPLERS
-from colson.guidance.costs import build_guidance, check_term
+from colson.guidance.costs import build_guidance, check_term, weighted_cost
 from colson.guidance.kernel import guided_chain
 from colson.nets.schedule import sample
 
@@ -65,6 +71,13 @@ def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: i
         return torch.zeros((num_steps + 1, 0, action_dim), dtype=torch.float32)
     draws = np.stack([rng.standard_normal((num_steps + 1, samples, action_dim)) for rng in rngs], axis=1)
     return torch.from_numpy(draws.reshape(num_steps + 1, len(rngs) * samples, action_dim).astype(np.float32))
+
+
+def check_samples(samples) -> int:
+    """Validate a best-of-N guided policy's chain count (`GuidedDiffusionRobot`'s samples)."""
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise ValueError(f"guidance_samples must be an integer >= 1; got {samples!r}")
+    return samples
 
 
 GUIDED_MIN_ROWS = 8
@@ -95,12 +108,17 @@ class GuidedDiffusionRobot:
             a case plays the same whatever its batch or worker, and takes under a fortieth of the torch
             sampler's time for one robot; "torch" differentiates with autograd, on at least GUIDED_MIN_ROWS
             rows. The two agree to float32 rounding, which guided rollouts amplify into other episodes.
+        samples: guided chains per robot, the one of lowest weighted guidance cost executed (module
+            docstring); 1 is the paper's sampler. Without a positive weight there is nothing to rank by and one
+            chain is drawn, so all-zero weights still give exactly the unguided actions.
     """
 
     def __init__(self, policy, terms: Sequence[tuple[str, float]] = (), name: str | None = None,
-                 sampler: str = "compiled"):
+                 sampler: str = "compiled", samples: int = 1):
         if sampler not in GUIDED_SAMPLERS:
             raise ValueError(f"guided sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {sampler!r}")
+        check_samples(samples)
+        self.samples = samples
         self.policy = policy
         self.terms = tuple(check_term(term_name, weight) for term_name, weight in terms)
         self.name = name or getattr(policy, "name", "diffusion")
@@ -121,12 +139,19 @@ class GuidedDiffusionRobot:
         b = obs.batch_size
         if len(rngs) != b:
             raise ValueError(f"need one generator per row: {b} rows, {len(rngs)} generators")
-        noise = row_noise(rngs, self.policy.actor.schedule.num_steps, self.policy.actor.action_dim,
-                          getattr(self.policy, "samples", 1))
+        steps, dim = self.policy.actor.schedule.num_steps, self.policy.actor.action_dim
         if not any(weight > 0 for _, weight in self.terms):  # build_guidance would drop every term
-            return self.policy.act(obs, noise=noise)
+            return self.policy.act(obs, noise=row_noise(rngs, steps, dim, getattr(self.policy, "samples", 1)))
+        n = self.samples
+        noise = row_noise(rngs, steps, dim, n)  # row b n + j: robot b's j-th chain
+        if n > 1:
+            obs = obs[np.repeat(np.arange(b), n)]
         obs, noise = pad_rows(obs, noise)
         guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
         # The compiled chain samples the live rows only; the padding is for the encoder's sake there.
-        sampler = functools.partial(guided_chain, live_rows=b) if self.sampler == "compiled" else sample
-        return self.policy.act(obs, guidance=guidance, noise=noise, sampler=sampler)[:b]
+        sampler = functools.partial(guided_chain, live_rows=b * n) if self.sampler == "compiled" else sample
+        v = self.policy.act(obs, guidance=guidance, noise=noise, sampler=sampler)
+        if n == 1:
+            return v[:b]
+        cost = weighted_cost(guidance, v / self.policy.v_pref)[:b * n].reshape(b, n)
+        return v[:b * n].reshape(b, n, -1)[np.arange(b), cost.argmin(axis=1)]

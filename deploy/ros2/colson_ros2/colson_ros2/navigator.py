@@ -63,6 +63,8 @@ class NavigatorConfig:
     guided_sampler: str = "compiled"
     """compiled (one numba call per action, ~3 ms with guidance) or torch (autograd, ~90 ms); see
     `colson.guidance.rollout.GuidedDiffusionRobot`."""
+    guidance_samples: int = 1
+    """Guided chains per action, the one of lowest weighted guidance cost executed (1: the paper's sampler)."""
 
     def __post_init__(self) -> None:
         for name in ("v_pref", "period", "stale_timeout", "goal_tolerance", "max_pedestrian_speed"):
@@ -77,6 +79,9 @@ class NavigatorConfig:
             raise ValueError(f"torch_threads must be an integer >= 1; got {self.torch_threads!r}")
         if self.guided_sampler not in GUIDED_SAMPLERS:
             raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {self.guided_sampler!r}")
+        if isinstance(self.guidance_samples, bool) or not (isinstance(self.guidance_samples, int)
+                                                           and self.guidance_samples >= 1):
+            raise ValueError(f"guidance_samples must be an integer >= 1; got {self.guidance_samples!r}")
 
     @property
     def guidance(self) -> tuple[str, ...]:
@@ -114,7 +119,7 @@ def load_robot(cfg: NavigatorConfig):
     if cfg.policy in api.BUILTIN_POLICIES:
         raise ValueError(f"{cfg.policy!r} needs the simulator's state; the node runs diffusion policies: a shipped "
                          f"name or a .safetensors checkpoint path")
-    robot = api.make_policy(cfg.policy, cfg.guidance, cfg.torch_threads, cfg.guided_sampler)
+    robot = api.make_policy(cfg.policy, cfg.guidance, cfg.torch_threads, cfg.guided_sampler, cfg.guidance_samples)
     sim = robot.policy.config.sim
     if sim.kinematics != "holonomic":
         raise ValueError(f"{cfg.policy!r} was trained with {sim.kinematics} kinematics; the node commands a "

@@ -13,6 +13,7 @@ colson_navigator:
     seed: 0
     torch_threads: 1
     guided_sampler: compiled   # compiled (~3 ms per guided action) or torch (autograd, ~90 ms)
+    guidance_samples: 1        # guided chains per action, the lowest-cost one executed
     world_frame: odom          # every input's frame_id must be this ("" accepts any)
     # walls: [-1.0, -3.0, -1.0, 3.0, 1.0, -3.0, 1.0, 3.0]  # static segments x1 y1 x2 y2 ..., world frame
     odom_topic: odom
