@@ -10,6 +10,8 @@ was picked):
   2. wall weight: the highest val success, ties to the lighter weight; companion weight: the shortest val
      Frechet distance among weights with val success >= 92%;
   3. the 500 test cases without guidance and with the chosen weight, in both scenarios.
+With --companion-samples N the companion rows (sweep and test) run N guided chains per robot, the cheapest
+executed (colson eval --guidance-samples; docs/DESIGN.md, "Best of N guided chains"); the hallway keeps one.
 Each evaluation is written to OUT/seedS/<split>-<scenario>-<weight>.json as it ends and is read back on a rerun,
 so an interrupted run resumes. Prints one row per checkpoint, the mean and standard deviation over them, and
 which of the targets of Tables III and IV each row misses (the paper's rows, README).
@@ -44,19 +46,22 @@ KEYS = ("success_rate", "human_collision_rate", "wall_collision_rate", "collisio
 
 
 def run(policy: str, scenario: str, weight: float, split: str, episodes: int, workers: int, path: Path,
-        layout: dict[str, float]) -> dict:
-    """One evaluation's metrics (KEYS), from PATH if an earlier run wrote it; LAYOUT: corridor_width/offset."""
+        layout: dict[str, float], samples: int = 1) -> dict:
+    """One evaluation's metrics (KEYS), from PATH if an earlier run wrote it; LAYOUT: corridor_width/offset;
+    SAMPLES: guided chains per robot."""
     if path.exists():
         return json.loads(path.read_text())
     name = "wall" if scenario == "corridor" else "companion"
     sim = SimParams.for_scenario(scenario, **(layout if scenario == "corridor" else {}))
     spec = api.EvalSpec(policy=policy, sim=sim, episodes=episodes, split=split, workers=workers,
-                        guidance=(f"{name}:{weight:g}",) if weight else ())
+                        guidance=(f"{name}:{weight:g}",) if weight else (), guidance_samples=samples if weight else 1)
     result, _ = api.evaluate(spec)
     row = {k: result.get(k) for k in KEYS} | {"policy": policy, "scenario": scenario, "weight": weight,
                                                "split": split, "episodes": episodes}
     if weight:
         row["guided_sampler"] = spec.guided_sampler
+        if samples > 1:
+            row["guidance_samples"] = samples
     atomic_write_json(path, row)
     return row
 
@@ -86,13 +91,16 @@ def own_layout(policy: str, out: Path, val_episodes: int, workers: int) -> dict[
     return {} if (width, offset) == shipped else {"corridor_width": width, "corridor_offset": offset}
 
 
-def one_seed(policy: str, out: Path, val_episodes: int, workers: int, layout: dict[str, float]) -> dict:
+def one_seed(policy: str, out: Path, val_episodes: int, workers: int, layout: dict[str, float],
+             companion_samples: int = 1) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     tag = f"-w{layout['corridor_width']:g}-o{layout['corridor_offset']:g}" if layout else ""
 
     def evaluate(split: str, scen: str, w: float) -> dict:
-        name = f"{split}-{scen}{tag if scen == 'corridor' else ''}-{w:g}.json"
-        return run(policy, scen, w, split, val_episodes if split == "val" else 500, workers, out / name, layout)
+        samples = companion_samples if scen == "companion" and w else 1
+        name = f"{split}-{scen}{tag if scen == 'corridor' else ''}-{w:g}{f'-x{samples}' if samples > 1 else ''}.json"
+        return run(policy, scen, w, split, val_episodes if split == "val" else 500, workers, out / name, layout,
+                   samples)
 
     def val(scen: str, w: float) -> dict:
         return evaluate("val", scen, w)
@@ -156,6 +164,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/guidance-seeds"))
     ap.add_argument("--val-episodes", type=int, default=300)
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--companion-samples", type=int, default=1,
+                    help="guided chains per robot in the companion rows (the cheapest executed)")
     ap.add_argument("--own-layout", action="store_true",
                     help="each policy in the hallway scripts/corridor_layout.sh picks for it, not the shipped one")
     args = ap.parse_args()
@@ -170,7 +180,7 @@ def main() -> None:
             print(f"  layout: {layout}", flush=True)
             if layout is None:
                 continue
-        rows = one_seed(policy, out, args.val_episodes, args.workers, layout)
+        rows = one_seed(policy, out, args.val_episodes, args.workers, layout, args.companion_samples)
         s = summary_row(rows)
         table.append((seed, rows["wall_weight"], rows["companion_weight"], s))
         print(f"  weights wall:{rows['wall_weight']:g} companion:{rows['companion_weight']}; misses: "

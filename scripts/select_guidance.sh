@@ -32,7 +32,8 @@ for w in $companions; do
   with=()
   for term in ${WITH:-}; do with+=(--guidance "$term"); done
   colson eval --policy "$policy" --scenario "${COMPANION_SCENARIO:-companion}" --split val --episodes "$episodes" \
-    --workers "${WORKERS:-1}" "${chains[@]}" "${with[@]}" --guidance "companion:$w" --no-progress --json "$tmp/c.json" > /dev/null
+    --workers "${WORKERS:-1}" "${chains[@]}" "${with[@]}" --guidance "companion:$w" --no-progress \
+    --json "$tmp/c.json" > /dev/null
   show "$tmp/c.json" "${COMPANION_SCENARIO:-companion} ${WITH:-}${WITH:+ }companion:$w" success_rate collision_rate \
     wall_collision_rate nav_time frechet_distance
 done

@@ -173,3 +173,5 @@ def test_guidance_samples_option_of_eval_and_render(tmp_path):
         res = CliRunner().invoke(main, [*cmd, "--guidance", "wall:300", "--guidance-samples", "0"])
         assert res.exit_code != 0
         assert "--guidance-samples (guidance_samples) must be an integer >= 1; got 0" in res.output
+    res = CliRunner().invoke(main, ["eval", "--episodes", "2", "--guidance-samples", "4"])
+    assert res.exit_code != 0 and "--guidance-samples (guidance_samples) ranks guided chains" in res.output

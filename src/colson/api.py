@@ -20,7 +20,7 @@ from colson.eval import ANIMATION_SUFFIXES, STILL_SUFFIXES
 from colson.eval.metrics import CORE_KEYS, aggregate
 from colson.eval.records import EpisodeRecord
 from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
-from colson.guidance import GUIDED_SAMPLERS
+from colson.guidance import GUIDED_SAMPLERS, check_samples
 from colson.io import atomic_write_json, atomic_write_text
 from colson.sim.state import SPLIT_SIZE, SPLITS, SimParams
 
@@ -87,9 +87,14 @@ class EvalSpec:
         parse_guidance(self.guidance)
         if self.guided_sampler not in GUIDED_SAMPLERS:
             raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {self.guided_sampler!r}")
-        if isinstance(self.guidance_samples, bool) or not (isinstance(self.guidance_samples, int)
-                                                           and self.guidance_samples >= 1):
-            raise ValueError(f"guidance_samples must be an integer >= 1; got {self.guidance_samples!r}")
+        check_guidance_samples(self.guidance_samples, self.guidance)
+
+
+def check_guidance_samples(samples, guidance) -> None:
+    """Best-of-N guided chains (EvalSpec.guidance_samples) need an integer N >= 1, and a term to rank them by."""
+    if check_samples(samples) > 1 and not guidance:
+        raise ValueError(f"guidance_samples ranks guided chains by their cost, so it needs a guidance term; got "
+                         f"{samples} without one")
 
 
 def parse_guidance(terms) -> list[tuple[str, float]]:
@@ -264,6 +269,8 @@ def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], co
     """Play one test case and draw it; with `compare`, the unguided and guided runs side by side."""
     from colson.eval import render as r
     from colson.eval.rollouts import run_episodes
+
+    check_guidance_samples(guidance_samples, guidance)
 
     def play(terms):
         robot = make_policy(policy, terms, guided_sampler=guided_sampler, guidance_samples=guidance_samples)

@@ -88,8 +88,8 @@ def main():
               help="Draw the first episode's trajectories to this PNG/SVG/PDF.")
 @click.option("--progress/--no-progress", default=True)
 def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, episodes,
-             first_case, split, guidance, guided_sampler, guidance_samples, workers, batch_size, torch_threads, seed, method,
-             train_seed, json_path, csv_path, render_path, progress):
+             first_case, split, guidance, guided_sampler, guidance_samples, workers, batch_size, torch_threads, seed,
+             method, train_seed, json_path, csv_path, render_path, progress):
     """Evaluate a robot policy and print every metric."""
     from colson import api
 

@@ -61,8 +61,8 @@ from colson.sim.state import HUMAN_MODELS, SCENARIO_HUMANS, SCENARIOS, SPLITS, S
 
 MODES = ("eval", "train")
 EVAL_KEYS = ("mode", "methods", "seeds", "human_models", "visibility", "humans", "scenarios", "guidance",
-             "guided_sampler", "guidance_samples", "episodes", "first_case", "split", "eval_seed", "workers", "batch_size",
-             "torch_threads", "cpus_per_cell")
+             "guided_sampler", "guidance_samples", "episodes", "first_case", "split", "eval_seed", "workers",
+             "batch_size", "torch_threads", "cpus_per_cell")
 TRAIN_KEYS = ("mode", "methods", "seeds", "config", "train_episodes", "cpus_per_cell")
 METHOD_KEYS = ("method", "policy")
 VISIBILITY = {"visible": True, "invisible": False}

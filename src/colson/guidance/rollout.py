@@ -32,7 +32,7 @@ How Algorithms 2 and 3 are read where they are misprinted or loose:
 Beyond the paper, a guided policy may draw `samples` guided chains per robot and execute the one whose action
 has the lowest weighted cost sum_j w_j J_j (ties to the first chain). The gradient step cannot slow a robot whose
 x0_hat lies outside the unit disc, where the clip of Eq. (0) of `costs` passes only the gradient's tangential
-part (docs/DESIGN.md, "Guidance", (4)); ranking whole chains by the cost itself needs no gradient.
+part; ranking whole chains by the cost itself needs no gradient (docs/DESIGN.md, "Best of N guided chains").
 samples = 1 (the default) is the paper's sampler.
 
 Evaluation samples the chain without the training-time exploration noise (`DiffusionPolicy.act`'s
@@ -47,7 +47,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from colson.guidance import GUIDED_SAMPLERS
+from colson.guidance import GUIDED_SAMPLERS, check_samples
 from colson.guidance.costs import build_guidance, check_term, weighted_cost
 from colson.guidance.kernel import guided_chain
 from colson.nets.schedule import sample
@@ -71,13 +71,6 @@ def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: i
         return torch.zeros((num_steps + 1, 0, action_dim), dtype=torch.float32)
     draws = np.stack([rng.standard_normal((num_steps + 1, samples, action_dim)) for rng in rngs], axis=1)
     return torch.from_numpy(draws.reshape(num_steps + 1, len(rngs) * samples, action_dim).astype(np.float32))
-
-
-def check_samples(samples) -> int:
-    """Validate a best-of-N guided policy's chain count (`GuidedDiffusionRobot`'s samples)."""
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-        raise ValueError(f"guidance_samples must be an integer >= 1; got {samples!r}")
-    return samples
 
 
 GUIDED_MIN_ROWS = 8

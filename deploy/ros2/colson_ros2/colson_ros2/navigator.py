@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from colson.guidance import GUIDED_SAMPLERS
+from colson.guidance import GUIDED_SAMPLERS, check_samples
 from colson_ros2.conversions import (RobotState, clip_speed, estimate_velocities, goal_frame_angle,
                                      nearest_wall_point, rotate, world_to_body)
 
@@ -79,9 +79,7 @@ class NavigatorConfig:
             raise ValueError(f"torch_threads must be an integer >= 1; got {self.torch_threads!r}")
         if self.guided_sampler not in GUIDED_SAMPLERS:
             raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {self.guided_sampler!r}")
-        if isinstance(self.guidance_samples, bool) or not (isinstance(self.guidance_samples, int)
-                                                           and self.guidance_samples >= 1):
-            raise ValueError(f"guidance_samples must be an integer >= 1; got {self.guidance_samples!r}")
+        check_samples(self.guidance_samples)
 
     @property
     def guidance(self) -> tuple[str, ...]:
