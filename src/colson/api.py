@@ -280,7 +280,8 @@ def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], co
         if not guidance:
             raise ValueError("--compare needs at least one --guidance term")
         recs = [play(()), play(tuple(guidance))]
-        titles = ["w/o guidance", "w/ guidance (" + " ".join(guidance) + ")"]
+        chains = f", best of {guidance_samples}" if guidance_samples > 1 else ""
+        titles = ["w/o guidance", "w/ guidance (" + " ".join(guidance) + chains + ")"]
         out.parent.mkdir(parents=True, exist_ok=True)
         r.render_side_by_side(recs, titles, out)
         return [out]
