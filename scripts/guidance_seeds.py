@@ -6,7 +6,7 @@ each policy in the hallway that scripts/corridor_layout.sh picks for it on the v
 was picked):
   1. val sweep, --val-episodes cases: wall weights, then companion weights; the companion grid is extended
      while its heaviest weight still keeps val success >= 92%, either grid to lighter weights while its
-     lightest is the one chosen;
+     lightest is the one chosen (the companion's also while none keeps 92%);
   2. wall weight: the highest val success, ties to the lighter weight; companion weight: the shortest val
      Frechet distance among weights with val success >= 92%;
   3. the 500 test cases without guidance and with the chosen weight, in both scenarios.
@@ -114,11 +114,12 @@ def one_seed(policy: str, out: Path, val_episodes: int, workers: int, layout: di
         if companions[max(companions)]["success_rate"] < MIN_COMPANION_SUCCESS:
             break
         companions[w] = val("companion", w)
-    # A choice at the grid's light edge is no choice: go lighter while the lightest positive weight is chosen.
+    # A choice at the grid's light edge is no choice: go lighter while the lightest positive weight is chosen, or
+    # while no weight qualifies at all (every companion weight below 92% success).
     for sweep, lighter, choose, scen in ((walls, WALL_LIGHTER, choose_wall, "corridor"),
                                          (companions, COMPANION_LIGHTER, choose_companion, "companion")):
         for w in lighter:
-            if choose(sweep) != min(v for v in sweep if v > 0):
+            if choose(sweep) not in (None, min(v for v in sweep if v > 0)):
                 break
             sweep[w] = val(scen, w)
     for w, r in sorted(walls.items()):
