@@ -5,6 +5,8 @@
 # (scripts/select_guidance.sh's companion rule; `colson eval --scenario corridor_companion --split val
 # --episodes 300 --guidance wall:W --guidance companion:C`), a row of its own when it differs from the
 # single-task weight. One line per row; the JSON files go to OUT. GUIDED_SAMPLER=torch: the autograd sampler.
+# BEST_OF=N and BEST_OF_WEIGHT=C add a row with both terms at companion C and N guided chains per robot, the
+# cheapest executed (colson eval --guidance-samples; C chosen by the same rule at that N).
 #   bash scripts/composition.sh [POLICY] [WALL_WEIGHT] [COMPANION_WEIGHT] [COMPOSED_COMPANION_WEIGHT] [OUT]
 set -euo pipefail
 policy=${1:-qsm-a}
@@ -26,3 +28,8 @@ row "wall-$wall" --guidance "wall:$wall"
 row "companion-$companion" --guidance "companion:$companion"
 row "wall-$wall-companion-$companion" --guidance "wall:$wall" --guidance "companion:$companion"
 [ "$composed" = "$companion" ] || row "wall-$wall-companion-$composed" --guidance "wall:$wall" --guidance "companion:$composed"
+if [ -n "${BEST_OF:-}" ]; then
+  c=${BEST_OF_WEIGHT:?BEST_OF needs BEST_OF_WEIGHT}
+  row "wall-$wall-companion-$c-best-of-$BEST_OF" --guidance "wall:$wall" --guidance "companion:$c" \
+    --guidance-samples "$BEST_OF"
+fi
