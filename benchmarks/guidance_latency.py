@@ -83,14 +83,12 @@ def main() -> None:
                 share = f"  {seconds / params.dt:.0%} of dt" if b == 1 else ""
                 print(f"{b:>4} {name:<26} {sampler:<9} {1e3 * seconds:>10.1f} {b / seconds:>10.0f} "
                       f"{seconds / base:>10.1f}x {speedup:>9} {diff:>11}{share}")
-        if args.samples > 1:
-            name = list(VARIANTS)[-1]
-            one = median_call(GuidedDiffusionRobot(policy, VARIANTS[name]), obs, env.crowd, rngs, args.reps)
-            many = median_call(GuidedDiffusionRobot(policy, VARIANTS[name], samples=args.samples), obs, env.crowd,
-                               rngs, args.reps)
+        if args.samples > 1:  # the last variant (both terms) again, against its compiled one-chain time above
+            many = median_call(GuidedDiffusionRobot(policy, terms, samples=args.samples), obs, env.crowd, rngs,
+                               args.reps)
             share = f"  {many / params.dt:.0%} of dt" if b == 1 else ""
             print(f"{b:>4} {name + f' x{args.samples}':<26} {'compiled':<9} {1e3 * many:>10.1f} {b / many:>10.0f} "
-                  f"{many / base:>10.1f}x {'':>9} {'':>11}  {many / one:.1f}x one chain{share}")
+                  f"{many / base:>10.1f}x {'':>9} {'':>11}  {many / seconds:.1f}x one chain{share}")
     if args.profile:
         b = args.batch[0]
         env = BatchedCrowdEnv(params, b, split="test")

@@ -48,13 +48,13 @@ KEYS = ("success_rate", "human_collision_rate", "wall_collision_rate", "collisio
 def run(policy: str, scenario: str, weight: float, split: str, episodes: int, workers: int, path: Path,
         layout: dict[str, float], samples: int = 1) -> dict:
     """One evaluation's metrics (KEYS), from PATH if an earlier run wrote it; LAYOUT: corridor_width/offset;
-    SAMPLES: guided chains per robot."""
+    SAMPLES: guided chains per robot (1 without a weight)."""
     if path.exists():
         return json.loads(path.read_text())
     name = "wall" if scenario == "corridor" else "companion"
     sim = SimParams.for_scenario(scenario, **(layout if scenario == "corridor" else {}))
     spec = api.EvalSpec(policy=policy, sim=sim, episodes=episodes, split=split, workers=workers,
-                        guidance=(f"{name}:{weight:g}",) if weight else (), guidance_samples=samples if weight else 1)
+                        guidance=(f"{name}:{weight:g}",) if weight else (), guidance_samples=samples)
     result, _ = api.evaluate(spec)
     row = {k: result.get(k) for k in KEYS} | {"policy": policy, "scenario": scenario, "weight": weight,
                                                "split": split, "episodes": episodes}
