@@ -111,8 +111,9 @@ def test_guidance_gradient_through_network_matches_finite_differences(actor):
 
 
 def test_sampler_applies_the_guided_x0_hat(actor):
-    # The chain replayed by hand: x0_hat <- x0_hat - sigma^g_j w grad_{x_j} J, then the posterior mean and the
-    # injected noise sigma_j z. Pins the sign and the sigma factors of the guidance step, the last one included.
+    # The chain replayed by hand: x0_hat <- clip(x0_hat) - sigma^g_j w grad_{x_j} J where the gradient is not 0
+    # (x0_hat left unclipped where it is), then the posterior mean and the injected noise sigma_j z. Pins the
+    # sign, the sigma factors of the guidance step (the last one included) and the clip of the shifted x0_hat.
     b, w = 5, 10.0
     obs = make_obs(b, seed=2, wall_point=0.6 * directions(b, 3))
     t = obs_to_tensors(obs)
@@ -123,17 +124,31 @@ def test_sampler_applies_the_guided_x0_hat(actor):
         got = actor.sample(t.robot, t.humans, t.mask, schedule=sched, noise=noise, guidance=[(fn, w)])
         plain = actor.sample(t.robot, t.humans, t.mask, schedule=sched, noise=noise)
         eps_fn = actor.eps_net.bind(actor.encoder(t.robot, t.humans, t.mask), sched)
-    x = noise[0]
-    for row, j in enumerate(range(K - 1, -1, -1)):
-        abar, sigma = float(sched.alphas_bar[j]), float(sched.sigmas[j])
-        sigma_g = float(sched.sigmas[max(j, 1)])  # the last step is guided with sigma_2 (sigma_1 = 0)
-        xk = x.detach().clone().requires_grad_(True)
-        x0_hat = (xk - math.sqrt(1 - abar) * eps_fn(xk, j)) / math.sqrt(abar)
-        (g,) = torch.autograd.grad((w * fn(x0_hat, j)).sum(), xk)
-        x0_hat = x0_hat.detach() - sigma_g * g
-        mu = float(sched.coef_x0[j]) * x0_hat + float(sched.coef_xk[j]) * xk.detach()
-        x = (mu + sigma * noise[row + 1]).clamp(-1, 1)
-    np.testing.assert_allclose(got.numpy(), x.numpy(), atol=1e-5)
+    def replay(clip: bool) -> tuple[torch.Tensor, int, int]:
+        x, clipped, idle = noise[0], 0, 0
+        for row, j in enumerate(range(K - 1, -1, -1)):
+            abar, sigma = float(sched.alphas_bar[j]), float(sched.sigmas[j])
+            sigma_g = float(sched.sigmas[max(j, 1)])  # the last step is guided with sigma_2 (sigma_1 = 0)
+            xk = x.detach().clone().requires_grad_(True)
+            x0_hat = (xk - math.sqrt(1 - abar) * eps_fn(xk, j)) / math.sqrt(abar)
+            (g,) = torch.autograd.grad((w * fn(x0_hat, j)).sum(), xk)
+            x0_hat = x0_hat.detach()
+            for i in range(b):
+                if (g[i] != 0).any():
+                    clipped += int((x0_hat[i].abs() > 1).any())
+                    if clip:
+                        x0_hat[i] = x0_hat[i].clamp(-1, 1)
+                else:
+                    idle += 1
+            x0_hat = x0_hat - sigma_g * g
+            mu = float(sched.coef_x0[j]) * x0_hat + float(sched.coef_xk[j]) * xk.detach()
+            x = (mu + sigma * noise[row + 1]).clamp(-1, 1)
+        return x, clipped, idle
+
+    want, clipped, idle = replay(clip=True)
+    np.testing.assert_allclose(got.numpy(), want.numpy(), atol=1e-5)
+    assert clipped > 0 and idle > 0  # both branches of the clip were taken
+    assert (got - replay(clip=False)[0]).abs().max() > 1e-3
     assert (got - plain).abs().max() > 0.1
 
 

@@ -66,18 +66,26 @@ def test_rows_without_inputs_and_a_smaller_v_pref():
 
 
 def test_a_row_does_not_depend_on_its_batch():
+    # Row 4 among five others, and alone in the same number of rows (copies of itself) with only the first
+    # row sampled (live_rows): the same bits. The batch size is the same in both, since torch's encoder and the
+    # network's first layer round differently for one row than for six (GuidedDiffusionRobot pads short batches
+    # for them, test_guided_rollouts_do_not_depend_on_the_batch_size); the chain itself computes rows alone.
     actor = steep_actor()
     obs = make_obs(6, seed=4, wall_point=0.6 * directions(6, 2))
     noise = torch.randn(K + 1, 6, 2, generator=torch.Generator().manual_seed(1))
-    t = obs_to_tensors(obs)
-    with torch.no_grad():
-        full = actor.sample(t.robot, t.humans, t.mask, noise=noise, sampler=guided_chain,
-                            guidance=build_guidance((("wall", 40.0),), obs, PARAMS))
-        one = obs[np.array([4])]
-        t1 = obs_to_tensors(one)
-        alone = actor.sample(t1.robot, t1.humans, t1.mask, noise=noise[:, 4:5], sampler=guided_chain,
-                             guidance=build_guidance((("wall", 40.0),), one, PARAMS))
-    assert torch.equal(full[4:5], alone)  # bit-identical, no padding needed
+    sched = actor.schedule
+
+    def chain(o, z, live=None):
+        t = obs_to_tensors(o)
+        with torch.no_grad():
+            eps_fn = actor.eps_net.bind(actor.encoder(t.robot, t.humans, t.mask), sched)
+            return guided_chain(eps_fn, sched, (len(o.robot), 2), noise=z, live_rows=live,
+                                guidance=build_guidance((("wall", 40.0),), o, PARAMS))
+
+    full = chain(obs, noise)
+    alone = chain(obs[np.full(6, 4)], noise[:, [4] * 6], live=1)
+    assert torch.equal(full[4], alone[0])  # bit-identical
+    assert alone[1:].isnan().all()
 
 
 def test_unguided_calls_are_the_torch_sampler_exactly():

@@ -69,7 +69,8 @@ def _reference_chain(eps_fn, sched, noise, guidance=()):
             total = sum(w * fn(x0_hat, j) for fn, w in guidance).sum()
             (grad,) = torch.autograd.grad(total, xk)
             sigma_g = sigma if j > 0 else sched.sigmas.double()[1]
-            x0_hat = x0_hat - sigma_g * grad
+            moved = (grad != 0).any(dim=1, keepdim=True)  # the shifted x0_hat is clipped to the box
+            x0_hat = torch.where(moved, x0_hat.clamp(-1, 1), x0_hat) - sigma_g * grad
         mu = beta * abar_prev.sqrt() / (1 - abar) * x0_hat + (1 - beta).sqrt() * (1 - abar_prev) / (1 - abar) * xk
         x = (mu + sigma * noise[row + 1].double()).clamp(-1, 1).detach()
     return x

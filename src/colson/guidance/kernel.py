@@ -10,7 +10,8 @@ s0 = sqrt(abar_k), s1 = sqrt(1 - abar_k)):
     (S1)      x0 = (x - s1 eps) / s0
     cost      g = sum_j w_j dJ_j/dx0                                      (closed forms below)
     backward  d_L = (W_out g) * mish'(p_L),  d_{l-1} = (W_l d_l) * mish'(p_{l-1}),  J_eps^T g = W_x d_0
-    (S2)      x0 <- x0 - sigma^g_k (g - s1 J_eps^T g) / s0               (the full derivative d x0 / d x)
+    (S2)      x0 <- clip(x0, -1, 1) - sigma^g_k (g - s1 J_eps^T g) / s0  (the full derivative d x0 / d x;
+                                                                       x0 left as it is where the shift is 0)
     (S3, S4)  x <- clip(coef_x0 x0 + coef_xk x + sigma_k z, -1, 1)
 
 Cost gradients, with v = action_to_velocity(x0) (Eq. (0) of `colson.guidance.costs`) and u = v_pref x0:
@@ -181,8 +182,11 @@ def _run(x, rows, w_x, weights, weights_t, biases, w_out, b_out, s0, s1, sig_g, 
             for k in range(sizes[0]):
                 jt0 += w_x[0, k] * d[k]
                 jt1 += w_x[1, k] * d[k]
-            x0a -= sig_g[j] * (ga - s1[j] * jt0) / s0[j]  # (S2)
-            x0b -= sig_g[j] * (gb - s1[j] * jt1) / s0[j]
+            sa = sig_g[j] * (ga - s1[j] * jt0) / s0[j]  # (S2), on the box-clipped x0 where guidance acts
+            sb = sig_g[j] * (gb - s1[j] * jt1) / s0[j]
+            if sa != 0.0 or sb != 0.0:
+                x0a = min(max(x0a, -1.0), 1.0) - sa
+                x0b = min(max(x0b, -1.0), 1.0) - sb
             ma = coef_x0[j] * x0a + coef_xk[j] * x[b, 0] + z[r, b, 0]  # (S3) + (S4)
             mb = coef_x0[j] * x0b + coef_xk[j] * x[b, 1] + z[r, b, 1]
             x[b, 0] = min(max(ma, -1.0), 1.0)

@@ -13,7 +13,8 @@ Index convention: arrays are 0-indexed, entry k (0..T-1) is the paper's step tau
 Reverse step (paper Algorithm 2, one iteration), with eps = eps_theta(x_k, k, c):
 
     (S1) x0_hat = (x_k - sqrt(1 - abar_k) eps) / sqrt(abar_k)
-    (S2) x0_hat <- x0_hat - sigma^g_k * sum_j w_j grad_{x_k} J_j(x0_hat)       (guidance, optional)
+    (S2) x0_hat <- clip(x0_hat, -1, 1) - sigma^g_k g,  g = sum_j w_j grad_{x_k} J_j(x0_hat)   (guidance, optional;
+         rows with g = 0 keep x0_hat as it is)
     (S3) mu_k = beta_k sqrt(abar_{k-1}) / (1 - abar_k) x0_hat + sqrt(alpha_k) (1 - abar_{k-1}) / (1 - abar_k) x_k
     (S4) x_{k-1} = clip(mu_k + sigma_k z, -1, 1),   sigma_k^2 = beta_k (1 - abar_{k-1}) / (1 - abar_k)
 
@@ -25,9 +26,13 @@ critic's maximum (sqrt(beta_1) alpha = 0.04 * 400): it undid every earlier corre
 "Guidance"). The injected noise keeps sigma_1 = 0.
 
 Without guidance, (S1)+(S3) equal the familiar (x_k - beta_k / sqrt(1 - abar_k) eps) / sqrt(alpha_k); the fast
-path folds them into two precomputed coefficients. x0_hat itself is never clipped: with QSM eps_theta is trained
-onto -alpha grad_a Q rather than onto injected noise, so x0_hat is a guidance handle, not a data estimate; only
-the iterate x is clipped to the action box, as in the QSM sampler.
+path folds them into two precomputed coefficients. Unguided, x0_hat itself is never clipped: with QSM eps_theta
+is trained onto -alpha grad_a Q rather than onto injected noise, so x0_hat is not a data estimate; only the iterate
+x is clipped to the action box, as in the QSM sampler. Where guidance moves a row, (S2) shifts the box-clipped
+x0_hat instead (the DDPM reference code's `clip_denoised`, with the guidance added to the mean after it, as in
+Dhariwal and Nichol's `condition_mean`): a QSM x0_hat lies far outside the box while the robot dashes, and a
+shift of the raw x0_hat that does not bring it back inside is erased by the clip of (S4). The cost still sees
+the raw x0_hat, so its gradient is that of the action the unguided step would take (docs/DESIGN.md, "Guidance").
 """
 
 from __future__ import annotations
@@ -198,7 +203,10 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
                 (grad,) = torch.autograd.grad(total.sum(), xk)
                 if on_guided_step is not None:
                     on_guided_step(j, xk.detach(), x0_hat.detach(), grad)
-                x0_hat = x0_hat.detach() - float(schedule.guidance_sigmas[j]) * grad  # (S2)
+                x0_hat = x0_hat.detach()
+                moved = (grad != 0).any(dim=1, keepdim=True)  # (B, 1): rows this step's guidance acts on
+                x0_hat = torch.where(moved, x0_hat.clamp(-1.0, 1.0), x0_hat)
+                x0_hat = x0_hat - float(schedule.guidance_sigmas[j]) * grad  # (S2)
             xk = xk.detach()
         else:
             xk = x
