@@ -1,4 +1,4 @@
-"""How far apart are a guided policy's chains in the last steps of an episode? (Why best-of-N cannot help there.)
+"""How far apart are a guided policy's chains in the last steps of an episode? (Could best-of-N help there?)
 
 Plays test cases exactly as `colson eval --guidance ...` does (one guided chain per step, the case's own noise),
 then, at each of the episode's last LAST states, draws CHAINS extra guided chains with fresh noise. Prints the
@@ -6,7 +6,7 @@ episode's outcome and, per step, the executed action and the spread (standard de
 of the extra chains' actions, in units of v_pref. A small spread means the chains agree, so ranking them
 (`--guidance-samples`, docs/DESIGN.md "Best of N guided chains") has nothing to choose between.
 
-    python scripts/chain_spread.py --cases 433 458 488 --guidance wall:300
+    python scripts/chain_spread.py --cases 498 --guidance wall:300
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", default="qsm-a")
     parser.add_argument("--scenario", default="corridor")
-    parser.add_argument("--cases", type=int, nargs="+", default=[433, 458, 488])
+    parser.add_argument("--cases", type=int, nargs="+", default=[498])
     parser.add_argument("--guidance", nargs="+", default=["wall:300"], help="NAME[:WEIGHT] terms")
     parser.add_argument("--chains", type=int, default=8)
     parser.add_argument("--last", type=int, default=4, help="steps to print, counted back from the episode's end")

@@ -3,7 +3,7 @@
 # beside the robot on its open side) played without guidance, with each term alone and with both, at the weights
 # chosen for each task alone and at the companion weight re-chosen on val with the wall term on
 # (scripts/select_guidance.sh's companion rule; `colson eval --scenario corridor_companion --split val
-# --episodes 300 --guidance wall:W --guidance companion:C`), a row of its own when it differs from the
+# --episodes 1000 --guidance wall:W --guidance companion:C`), a row of its own when it differs from the
 # single-task weight. One line per row; the JSON files go to OUT. GUIDED_SAMPLER=torch: the autograd sampler.
 # BEST_OF=N and BEST_OF_WEIGHT=C add a row with both terms at companion C and N guided chains per robot, the
 # cheapest executed (colson eval --guidance-samples; C chosen by the same rule at that N).
@@ -12,7 +12,7 @@ set -euo pipefail
 policy=${1:-qsm-a}
 wall=${2:-300}
 companion=${3:-60}
-composed=${4:-60}
+composed=${4:-50}
 out=${5:-docs/results/composition}
 mkdir -p "$out"
 row() {

@@ -50,7 +50,11 @@ def run(policy: str, scenario: str, weight: float, split: str, episodes: int, wo
     """One evaluation's metrics (KEYS), from PATH if an earlier run wrote it; LAYOUT: corridor_width/offset;
     SAMPLES: guided chains per robot (1 without a weight)."""
     if path.exists():
-        return json.loads(path.read_text())
+        row = json.loads(path.read_text())
+        if row["episodes"] != episodes:
+            raise SystemExit(f"{path} holds {row['episodes']} episodes, not {episodes}: give --val-episodes "
+                             f"{row['episodes']} or another --out")
+        return row
     name = "wall" if scenario == "corridor" else "companion"
     sim = SimParams.for_scenario(scenario, **(layout if scenario == "corridor" else {}))
     spec = api.EvalSpec(policy=policy, sim=sim, episodes=episodes, split=split, workers=workers,
@@ -163,7 +167,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("policies", nargs="+", help="checkpoints (or shipped policy names), one per training seed")
     ap.add_argument("--out", type=Path, default=Path("runs/guidance-seeds"))
-    ap.add_argument("--val-episodes", type=int, default=300)
+    ap.add_argument("--val-episodes", type=int, default=1000)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--companion-samples", type=int, default=1,
                     help="guided chains per robot in the companion rows (the cheapest executed)")

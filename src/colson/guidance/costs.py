@@ -4,8 +4,9 @@ Paper: K. Matsumoto, Y. Tomita, Y. Hyodo, R. Kurazume, "COLSON: Controllable Lea
 via Diffusion-Based Reinforcement Learning", Section "Approach", Algorithms 2 and 3.
 
 Each cost is a function of the denoiser's clean-action estimate x0_hat (B, 2), in the normalised action box
-[-1, 1]^2 (x0_hat itself is not clipped and may lie outside). The paper treats the action as a velocity, so
-every cost first maps it the way the executed action is mapped (`colson.algos.common.action_to_velocity`):
+[-1, 1]^2 (the raw estimate, which may lie outside; the sampler clips only the x0_hat it shifts). The paper treats
+the action as a velocity, so every cost first maps it the way the executed action is mapped
+(`colson.algos.common.action_to_velocity`):
 
     (0) v = v_pref * x0_hat, clipped radially to |v| <= v_pref                                   (m/s)
 
