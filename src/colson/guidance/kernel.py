@@ -164,29 +164,32 @@ def _run(x, rows, w_x, weights, weights_t, biases, w_out, b_out, s0, s1, sig_g, 
                     gva, gvb = -2.0 * dts[t] * ra, -2.0 * dts[t] * rb
                 ga += term_w[t] * (j00 * gva + j01 * gvb)
                 gb += term_w[t] * (j01 * gva + j11 * gvb)
-            for k in range(n):  # backward: d_L
-                d[k] = (w_out[k, 0] * ga + w_out[k, 1] * gb) * _mish_grad_from(pre[n_hidden, k], ex[n_hidden, k])
-            for layer in range(n_hidden - 1, -1, -1):
-                # d_in = W d, each d_in[i] summed over o in order; o outermost so that the n_in sums advance
-                # side by side (contiguous in W^T) instead of one long dependent chain each.
-                wt = weights_t[layer]
-                n_in, n_out = sizes[layer], sizes[layer + 1]
-                d_in[:n_in] = 0.0
-                for o in range(n_out):
-                    do = d[o]
+            if ga != 0.0 or gb != 0.0:  # a zero cost gradient has a zero backward pass: skip it (moving away,
+                # no wall or target) and leave x0 unclipped, as the unguided step has it
+                for k in range(n):  # backward: d_L
+                    mg = _mish_grad_from(pre[n_hidden, k], ex[n_hidden, k])
+                    d[k] = (w_out[k, 0] * ga + w_out[k, 1] * gb) * mg
+                for layer in range(n_hidden - 1, -1, -1):
+                    # d_in = W d, each d_in[i] summed over o in order; o outermost so that the n_in sums advance
+                    # side by side (contiguous in W^T) instead of one long dependent chain each.
+                    wt = weights_t[layer]
+                    n_in, n_out = sizes[layer], sizes[layer + 1]
+                    d_in[:n_in] = 0.0
+                    for o in range(n_out):
+                        do = d[o]
+                        for i in range(n_in):
+                            d_in[i] += wt[o, i] * do
                     for i in range(n_in):
-                        d_in[i] += wt[o, i] * do
-                for i in range(n_in):
-                    d[i] = d_in[i] * _mish_grad_from(pre[layer, i], ex[layer, i])
-            jt0, jt1 = 0.0, 0.0  # J_eps^T g
-            for k in range(sizes[0]):
-                jt0 += w_x[0, k] * d[k]
-                jt1 += w_x[1, k] * d[k]
-            sa = sig_g[j] * (ga - s1[j] * jt0) / s0[j]  # (S2), on the box-clipped x0 where guidance acts
-            sb = sig_g[j] * (gb - s1[j] * jt1) / s0[j]
-            if sa != 0.0 or sb != 0.0:
-                x0a = min(max(x0a, -1.0), 1.0) - sa
-                x0b = min(max(x0b, -1.0), 1.0) - sb
+                        d[i] = d_in[i] * _mish_grad_from(pre[layer, i], ex[layer, i])
+                jt0, jt1 = 0.0, 0.0  # J_eps^T g
+                for k in range(sizes[0]):
+                    jt0 += w_x[0, k] * d[k]
+                    jt1 += w_x[1, k] * d[k]
+                sa = sig_g[j] * (ga - s1[j] * jt0) / s0[j]  # (S2), on the box-clipped x0 where guidance acts
+                sb = sig_g[j] * (gb - s1[j] * jt1) / s0[j]
+                if sa != 0.0 or sb != 0.0:
+                    x0a = min(max(x0a, -1.0), 1.0) - sa
+                    x0b = min(max(x0b, -1.0), 1.0) - sb
             ma = coef_x0[j] * x0a + coef_xk[j] * x[b, 0] + z[r, b, 0]  # (S3) + (S4)
             mb = coef_x0[j] * x0b + coef_xk[j] * x[b, 1] + z[r, b, 1]
             x[b, 0] = min(max(ma, -1.0), 1.0)
