@@ -29,7 +29,7 @@ sim:
   success_reward: 1.0
   collision_penalty: -0.25
   gamma: 0.9
-  max_spawn_attempts: 1000
+  max_spawn_attempts: 1000000
   orca:
     neighbor_dist: 10.0
     max_neighbors: 10

@@ -45,8 +45,10 @@ def case_seed(split: str, case: int) -> int:
 def _circle_crossing(seed, n, radius, v_pref, min_dist, robot_pos, robot_goal, max_attempts, out_pos, out_goal):
     """Rejection-sample n circle-crossing pedestrians from the legacy stream of `seed`.
 
-    After every `max_attempts` rejections of one pedestrian the spacing shrinks by 10%, so dense crowds
-    terminate; below that count the rule is CrowdNav's exactly.
+    CrowdNav's rule exactly while a pedestrian needs fewer than `max_attempts` draws
+    (`SimParams.max_spawn_attempts`, 10^6 by default: every paper case at every crowd size that CrowdNav's
+    uncapped loop finishes needs far fewer). Beyond that, where the original would not finish in practice, the
+    spacing shrinks by 10% after each further `max_attempts` rejections, so that any crowd size terminates.
     """
     np.random.seed(seed)
     for i in range(n):
@@ -82,7 +84,8 @@ def _circle_crossing(seed, n, radius, v_pref, min_dist, robot_pos, robot_goal, m
 
 @njit(cache=True)
 def _square_crossing(seed, n, width, min_dist, robot_pos, robot_goal, max_attempts, out_pos, out_goal):
-    """CrowdNav's square crossing: start on one half, goal on the other; starts vs positions, goals vs goals."""
+    """CrowdNav's square crossing: start on one half, goal on the other; starts vs positions, goals vs goals.
+    The same cap and fallback as `_circle_crossing`."""
     np.random.seed(seed)
     for i in range(n):
         sign = -1.0 if np.random.random() > 0.5 else 1.0

@@ -172,8 +172,11 @@ class SimParams:
     """Reward on a collision with a pedestrian or a wall."""
     gamma: float = 0.9
     """Discount of the return metric, applied as gamma ** (dt * v_pref) per step."""
-    max_spawn_attempts: int = 1000
-    """Rejected start draws per pedestrian before its spacing is relaxed (keeps high N from looping)."""
+    max_spawn_attempts: int = 1_000_000
+    """Rejected start draws per pedestrian before its spacing is relaxed by 10% (then again after as many more).
+    CrowdNav retries without a cap; 10^6 is far beyond what any case it finishes needs (the paper's test cases
+    need at most a few thousand at 20 pedestrians), so the cases are CrowdNav's; only crowds that cannot fit
+    (say 200 on the 4 m circle) reach it. A dense benchmark may set it lower to generate faster."""
     orca: ORCAParams = field(default_factory=ORCAParams)
     """ORCA settings."""
     social_force: SocialForceParams = field(default_factory=SocialForceParams)
