@@ -18,6 +18,7 @@ import numpy as np
 
 from colson.eval import ANIMATION_SUFFIXES, STILL_SUFFIXES
 from colson.eval.metrics import CORE_KEYS, aggregate
+from colson.eval.provenance import case_records, environment_info, record_differences
 from colson.eval.records import EpisodeRecord
 from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
 from colson.guidance import GUIDED_SAMPLERS, check_samples
@@ -176,8 +177,9 @@ def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[Episode
            else {}), "episodes": spec.episodes,
         "first_case": spec.first_case, "split": spec.split, "eval_seed": spec.seed,
         "command": " ".join(shlex.quote(a) for a in ["colson", *sys.argv[1:]]) if sys.argv else None,
-        "sim": asdict(spec.sim),
+        "sim": asdict(spec.sim), "environment": environment_info(),
     }
+    metrics["records"] = case_records(records)
     return metrics, records
 
 
@@ -221,7 +223,7 @@ def format_table(result: dict) -> str:
     """A plain two-column table of every metric, percentages for rates."""
     lines = []
     for k, v in result.items():
-        if k == "config":
+        if k in ("config", "records"):
             continue
         if v is None or (isinstance(v, float) and not math.isfinite(v)):
             text = "n/a"
@@ -286,6 +288,97 @@ def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], co
         r.render_side_by_side(recs, titles, out)
         return [out]
     return [render_record(play(tuple(guidance)), out, title=f"{policy}, {sim.scenario}, case {case}")]
+
+
+TIMING_KEYS = ("episodes_per_s",)
+"""Aggregates that measure the machine, not the policy; re-verification leaves them out."""
+
+
+@dataclass
+class Verification:
+    """`verify_results`' finding for one result file."""
+
+    path: Path
+    status: str
+    """identical, differs, no-records (written before per-case records were kept) or missing-policy."""
+    cases: int = 0
+    """Cases re-run."""
+    differences: list[str] = field(default_factory=list)
+
+
+def _spec_from_result(config: dict, cases: int) -> EvalSpec:
+    """The EvalSpec that reproduces a result's first `cases` cases, from its recorded config."""
+    from colson.config import from_dict
+
+    guidance = tuple((config.get("guidance") or "").split())
+    return EvalSpec(policy=config["policy"], sim=from_dict(config["sim"], SimParams),
+                    episodes=min(cases, config["episodes"]), first_case=config["first_case"],
+                    split=config.get("split", "test"), seed=config.get("eval_seed", 0), guidance=guidance,
+                    guided_sampler=config.get("guided_sampler", "compiled"),
+                    guidance_samples=config.get("guidance_samples", 1), method=config.get("method"),
+                    train_seed=config.get("seed"))
+
+
+def result_files(results_dir: Path) -> list[Path]:
+    """The evaluation results under `results_dir` and its subfolders: JSON objects with a recorded config
+    (policy and simulator), sorted by path. Other JSON (checkpoint sidecars, report outputs) is left out."""
+    import json
+
+    results_dir = Path(results_dir)
+    if not results_dir.is_dir():
+        raise ValueError(f"{results_dir}: not a folder of results")
+    out = []
+    for path in sorted(results_dir.rglob("*.json")):
+        try:
+            obj = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            continue
+        config = obj.get("config") if isinstance(obj, dict) else None
+        if isinstance(config, dict) and "policy" in config and isinstance(config.get("sim"), dict):
+            out.append(path)
+    if not out:
+        raise ValueError(f"{results_dir}: no result files (write them with `colson eval --json FILE`)")
+    return out
+
+
+def verify_results(paths, cases: int = 20, progress=None) -> list[Verification]:
+    """Re-run the first `cases` cases of each result file from its recorded config and compare every case's
+    record (`colson.eval.provenance`); where all of a file's cases are re-run, its aggregates too (but the
+    timing ones). A result whose policy file is not here, or which holds no per-case records, is reported as
+    such, not compared.
+
+    Args:
+        paths: result JSON files.
+        cases: cases per file (the first ones of its range).
+        progress: optional callable(Verification) called as each file is done.
+    """
+    import json
+
+    if not (isinstance(cases, int) and cases >= 1):
+        raise ValueError(f"cases must be an integer >= 1; got {cases!r}")
+    out = []
+    for path in paths:
+        path = Path(path)
+        obj = json.loads(path.read_text())
+        config = obj.get("config", {})
+        policy = str(config.get("policy", ""))
+        if "records" not in obj:
+            found = Verification(path, "no-records")
+        elif policy.endswith(".safetensors") and not Path(policy).is_file():
+            found = Verification(path, "missing-policy", differences=[f"policy file {policy} is not here"])
+        else:
+            spec = _spec_from_result(config, cases)
+            fresh, _ = evaluate(spec)
+            lines = record_differences(obj["records"], _json_safe(fresh["records"]))
+            if spec.episodes == config["episodes"]:
+                fresh = _json_safe(fresh)
+                lines += [f"{k}: {obj.get(k)!r} -> {fresh[k]!r}" for k in fresh
+                          if k not in ("config", "records", *TIMING_KEYS) and obj.get(k) != fresh[k]]
+            found = Verification(path, "differs" if lines else "identical", spec.episodes, lines)
+        out.append(found)
+        if progress is not None:
+            progress(found)
+    return out
 
 
 def report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:

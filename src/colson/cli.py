@@ -143,16 +143,46 @@ def run_cmd(out, episodes):
 @main.command("report")
 @click.argument("results_dir", type=click.Path())
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="Output folder [RESULTS_DIR/report].")
-def report_cmd(results_dir, out):
+@click.option("--verify", is_flag=True, default=False,
+              help="Instead: re-run each result file under RESULTS_DIR (and its subfolders) from its recorded config "
+                   "and list every case record that differs; exit 1 if any differs or cannot be checked.")
+@click.option("--cases", type=int, default=20, show_default=True, help="With --verify: first cases per file.")
+@click.option("--allow-skipped", is_flag=True, default=False,
+              help="With --verify: files that cannot be checked (no per-case records, policy file absent) do not "
+                   "fail the run.")
+def report_cmd(results_dir, out, verify, cases, allow_skipped):
     """Tables I-IV (Markdown and LaTeX) and figures from a folder of `colson eval --json` files."""
+    import time
+
     from colson import api
 
+    if not verify:
+        try:
+            paths = api.report(Path(results_dir), Path(out) if out else None)
+        except USER_ERRORS as exc:
+            _fail(exc)
+        for p in paths:
+            click.echo(f"wrote {p}")
+        return
+    t0 = time.perf_counter()
+
+    def show(v):
+        click.echo(f"{v.status:<15}{v.path}" + (f" ({v.cases} cases)" if v.cases else ""))
+        for line in v.differences:
+            click.echo(f"    {line}")
+
     try:
-        paths = api.report(Path(results_dir), Path(out) if out else None)
+        found = api.verify_results(api.result_files(Path(results_dir)), cases, progress=show)
     except USER_ERRORS as exc:
         _fail(exc)
-    for p in paths:
-        click.echo(f"wrote {p}")
+    count = {s: sum(v.status == s for v in found) for s in ("identical", "differs", "no-records", "missing-policy")}
+    skipped = count["no-records"] + count["missing-policy"]
+    click.echo(f"verified {len(found)} result files, {sum(v.cases for v in found)} cases in "
+               f"{time.perf_counter() - t0:.0f} s: {count['identical']} identical, {count['differs']} differ, "
+               f"{skipped} not checked (no per-case records: {count['no-records']}, policy file absent: "
+               f"{count['missing-policy']})")
+    if count["differs"] or (skipped and not allow_skipped):
+        sys.exit(1)
 
 
 @main.command("render")

@@ -23,10 +23,11 @@ from colson.algos import GAUSSIAN_ALGOS
 from colson.algos.common import action_to_velocity, obs_to_tensors
 from colson.algos.qvpo import best_of_n
 from colson.config import TrainConfig, from_dict
+from colson.nets.compiled import critic_rows, gaussian_mean_rows
 from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
 from colson.nets.gaussian import GaussianActor
-from colson.nets.schedule import GuidanceTerm, sample
+from colson.nets.schedule import GuidanceTerm, row_noise, sample
 from colson.pretrained import PRETRAINED_DIR, SHIPPED
 from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
 
@@ -54,13 +55,26 @@ class _TrainedPolicy:
             torch.set_num_threads(self.num_threads)
         return obs_to_tensors(obs)
 
-    def act_one(self, robot_state, human_states) -> tuple[float, float]:
+    def act_one(self, robot_state, human_states, rng: np.random.Generator | None = None) -> tuple[float, float]:
         """One action outside the simulator, from world-frame quantities (see `world_observation`).
+
+        Args:
+            robot_state, human_states: see `world_observation`.
+            rng: draws the chain's noise, as `colson eval` does for each case: a case's generator is
+                `np.random.default_rng([eval_seed, case])` (eval_seed is `--seed`, 0 by default), and each step
+                draws its (T + 1, chains, 2) normals from it in turn. Passing a fresh generator of that seed
+                and calling once per step replays the evaluation's actions bit for bit. None draws from this
+                policy's own stream (`reseed`). Deterministic policies ignore it.
 
         Returns:
             (vx, vy) in m/s.
         """
-        v = self.act(world_observation(robot_state, human_states))[0]
+        obs = world_observation(robot_state, human_states)
+        noise = None
+        if rng is not None and isinstance(self, DiffusionPolicy):
+            noise = row_noise([rng], self.actor.schedule.num_steps, self.actor.action_dim,
+                              getattr(self, "samples", 1))
+        v = self.act(obs, noise=noise)[0]
         return float(v[0]), float(v[1])
 
 
@@ -153,7 +167,8 @@ class DiffusionPolicy(_TrainedPolicy):
         return cls(actor, cfg, seed=seed, name=name, noise_scale=noise_scale)
 
     def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
-            deterministic: bool = True, noise: torch.Tensor | None = None, sampler=sample) -> np.ndarray:
+            deterministic: bool = True, noise: torch.Tensor | None = None, sampler=sample,
+            row_exact: bool = True) -> np.ndarray:
         """Velocities for a batch of observations with the full T-step chain.
 
         Args:
@@ -163,6 +178,8 @@ class DiffusionPolicy(_TrainedPolicy):
                 from this policy's generator (see `reseed`).
             noise: optional injected chain noise (T + 1, B, 2) for fully deterministic sampling.
             sampler: the reverse chain (see `DiffusionActor.sample`).
+            row_exact: each row computed on its own (`colson.nets.compiled`), so that its action does not
+                depend on the rows beside it; False runs torch's batched products (the oracle).
 
         Returns:
             (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref.
@@ -171,7 +188,8 @@ class DiffusionPolicy(_TrainedPolicy):
         # Guided sampling differentiates through the chain, which inference tensors cannot do.
         with torch.no_grad() if guidance else torch.inference_mode():
             a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise,
-                                  guidance=guidance, noise_scale=self.noise_scale, sampler=sampler)
+                                  guidance=guidance, noise_scale=self.noise_scale, sampler=sampler,
+                                  row_exact=row_exact)
             if not deterministic and self.exploration_std > 0:
                 a = (a + self.exploration_std * torch.randn(a.shape, generator=self.generator)).clamp(-1, 1)
         return action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref)
@@ -187,12 +205,17 @@ class GaussianPolicy(_TrainedPolicy):
     def reseed(self, seed: int) -> None:
         """Nothing is drawn at evaluation."""
 
-    def act(self, obs: Observation, guidance=None, deterministic: bool = True, noise=None, sampler=None) -> np.ndarray:
-        """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref, from the mean action."""
+    def act(self, obs: Observation, guidance=None, deterministic: bool = True, noise=None, sampler=None,
+            row_exact: bool = True) -> np.ndarray:
+        """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref, from the mean action (row_exact: see
+        `DiffusionPolicy.act`)."""
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only; {self.name} is a Gaussian policy "
                              f"({self.config.algo})")
         t = self._inputs(obs)
+        if row_exact:
+            a = np.clip(gaussian_mean_rows(self.actor, t.robot.numpy(), t.humans.numpy(), t.mask.numpy()), -1, 1)
+            return action_to_velocity(a.astype(np.float64), self.v_pref)
         with torch.inference_mode():
             a = self.actor.mean(t.robot, t.humans, t.mask).clamp(-1.0, 1.0)  # a no-op for tanh means
         return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
@@ -212,15 +235,27 @@ class BestOfNPolicy(DiffusionPolicy):
         self.samples = int(config.qvpo.eval_samples)
 
     def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
-            deterministic: bool = True, noise: torch.Tensor | None = None, sampler=None) -> np.ndarray:
-        """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref: the best of `samples` chains by Q."""
+            deterministic: bool = True, noise: torch.Tensor | None = None, sampler=None,
+            row_exact: bool = True) -> np.ndarray:
+        """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref: the best of `samples` chains by min Q
+        (ties to the first chain; row_exact: see `DiffusionPolicy.act`)."""
         if guidance:
             raise ValueError(f"guidance is not available for {self.name} ({self.config.algo}), whose action is the "
                              f"best of several chains by Q")
         t = self._inputs(obs)
+        if not row_exact:
+            with torch.inference_mode():
+                a = best_of_n(self.actor, self.critic, t, self.samples, generator=self.generator, noise=noise)
+            return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
+        n, b = self.samples, obs.batch_size
         with torch.inference_mode():
-            a = best_of_n(self.actor, self.critic, t, self.samples, generator=self.generator, noise=noise)
-        return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
+            a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise, repeats=n,
+                                  noise_scale=self.noise_scale, row_exact=True).numpy()  # (B n, A)
+        inputs = (t.robot.numpy(), t.humans.numpy(), t.mask.numpy())
+        q = np.minimum(critic_rows(self.critic.q1, *inputs, a, repeats=n),
+                       critic_rows(self.critic.q2, *inputs, a, repeats=n)).reshape(b, n)
+        best = a.reshape(b, n, -1)[np.arange(b), q.argmax(axis=1)]  # (B, A)
+        return action_to_velocity(best.astype(np.float64), self.v_pref)
 
 
 def policy_from_checkpoint(path: str | Path, seed: int = 0, name: str | None = None):

@@ -284,7 +284,7 @@ def test_best_of_n_executes_the_chain_of_lowest_weighted_cost(actor, sampler):
     many = obs[rows]
     chain = functools.partial(guided_chain, live_rows=b * n) if sampler == "compiled" else sample
     chains = policy.act(many, guidance=build_guidance(terms, many, PARAMS), noise=row_noise(rngs(b), K, samples=n),
-                        sampler=chain)
+                        sampler=chain, row_exact=sampler == "compiled")
     a = torch.as_tensor(chains)  # v_pref = 1: velocities are actions
     cost = (5.0 * wall_cost(many.robot_pos, many.wall_point, PARAMS.robot_radius, PARAMS.dt, 1.0)(a, 0)
             + 2.0 * companion_cost(many.robot_pos, many.target_prev_pos, PARAMS.dt, 1.0)(a, 0)).numpy()

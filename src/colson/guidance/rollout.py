@@ -41,7 +41,6 @@ deterministic=True); the chain's own noise stays, drawn per row.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -50,34 +49,13 @@ import torch
 from colson.guidance import GUIDED_SAMPLERS, check_samples
 from colson.guidance.costs import build_guidance, check_term, weighted_cost
 from colson.guidance.kernel import guided_chain
-from colson.nets.schedule import sample
-
-
-def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: int = 2,
-              samples: int = 1) -> torch.Tensor:
-    """The chain's noise, each row's from its own generator, so a row's actions do not depend on its batch.
-
-    Args:
-        rngs: one generator per row.
-        num_steps: K, the chain length.
-        action_dim: A.
-        samples: chains per row (a best-of-N policy); 1 draws exactly what a one-chain row always drew.
-
-    Returns:
-        (K + 1, B samples, A) float32 standard normal draws, the layout `colson.nets.schedule.sample` takes,
-        row b samples + j being row b's j-th chain.
-    """
-    if len(rngs) == 0:
-        return torch.zeros((num_steps + 1, 0, action_dim), dtype=torch.float32)
-    draws = np.stack([rng.standard_normal((num_steps + 1, samples, action_dim)) for rng in rngs], axis=1)
-    return torch.from_numpy(draws.reshape(num_steps + 1, len(rngs) * samples, action_dim).astype(np.float32))
+from colson.nets.schedule import row_noise, sample  # noqa: F401  (row_noise: re-exported)
 
 
 GUIDED_MIN_ROWS = 8
-"""Guided policy calls run on at least this many rows, short batches padded with copies of row 0 (the compiled
-chain then samples only the live rows). Torch's matmul kernels for 1-3 rows round differently from its
-larger-batch ones; a guided rollout amplifies that last bit into a different episode, so a case's result would
-depend on its batch (a one-case `colson render` against the same case in `colson eval`)."""
+"""The torch guided sampler runs on at least this many rows, short batches padded with copies of row 0: its
+matmul kernels for 1-3 rows round differently from its larger-batch ones. (The compiled sampler's rows are
+exact in any batch and need no padding.)"""
 
 
 def pad_rows(obs, noise: torch.Tensor):
@@ -139,11 +117,11 @@ class GuidedDiffusionRobot:
         noise = row_noise(rngs, steps, dim, n)  # row b n + j: robot b's j-th chain
         if n > 1:
             obs = obs[np.repeat(np.arange(b), n)]
-        obs, noise = pad_rows(obs, noise)
+        if self.sampler == "torch":
+            obs, noise = pad_rows(obs, noise)
         guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
-        # The compiled chain samples the live rows only; the padding is for the encoder's sake there.
-        sampler = functools.partial(guided_chain, live_rows=b * n) if self.sampler == "compiled" else sample
-        v = self.policy.act(obs, guidance=guidance, noise=noise, sampler=sampler)
+        sampler = guided_chain if self.sampler == "compiled" else sample
+        v = self.policy.act(obs, guidance=guidance, noise=noise, sampler=sampler, row_exact=self.sampler == "compiled")
         if n == 1:
             return v[:b]
         cost = weighted_cost(guidance, v / self.policy.v_pref)[:b * n].reshape(b, n)

@@ -51,18 +51,19 @@ def _dense_mish(h, n_in, w, bias, out):
     return n_out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def _run(x, rows, w_x, weights, biases, w_out, fast_x, fast_eps, z, steps):
-    """x (B, A) start, updated in place; rows (K, B, H0); z (K, B, A) in execution order; steps (K,) chain j."""
+    """x (B, A) start, updated in place; rows (K, B, H0); z (K, B, A) in execution order; steps (K,) chain j.
+    Each row runs its whole chain on one thread, so neither the batch nor the thread count changes it."""
     b_rows, a_dim = x.shape
     width = w_x.shape[1]
     for w in weights:
         width = max(width, w.shape[1])
-    h = np.empty(width, np.float32)
-    g = np.empty(width, np.float32)
-    for r in range(steps.shape[0]):
-        j = steps[r]
-        for b in range(b_rows):
+    for b in nb.prange(b_rows):
+        h = np.empty(width, np.float32)
+        g = np.empty(width, np.float32)
+        for r in range(steps.shape[0]):
+            j = steps[r]
             n = _dense_mish(x[b], a_dim, w_x, rows[j, b], h)
             for layer in range(len(weights)):
                 n = _dense_mish(h, n, weights[layer], biases[layer], g)

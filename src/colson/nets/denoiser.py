@@ -153,17 +153,21 @@ class NoiseNet(nn.Module):
             self._table_key = key
         return self._table
 
-    def bind(self, cond: torch.Tensor, schedule: Schedule) -> "BoundNoiseNet":
+    def bind(self, cond: torch.Tensor | None, schedule: Schedule,
+             cond_rows: torch.Tensor | None = None) -> "BoundNoiseNet":
         """Cache the condition and time parts of the first layer for one sampling call.
 
         Args:
             cond: (B, C) encoder output, computed once per action.
             schedule: the chain to be run; its `timesteps` map chain positions to network steps.
+            cond_rows: instead of `cond`, its first-layer part W_c c (B, H0) computed row by row
+                (`colson.nets.compiled.condition_rows`); the chain then runs compiled at every batch size, so
+                that each row's actions do not depend on its batch.
 
         Returns:
             eps_fn(x (B, A), j) -> (B, A) for `colson.nets.schedule.sample`, j the chain position.
         """
-        return BoundNoiseNet(self, cond, schedule)
+        return BoundNoiseNet(self, cond, schedule, cond_rows)
 
 
 class BoundNoiseNet:
@@ -175,10 +179,16 @@ class BoundNoiseNet:
     comparable to its arithmetic, so this saves about one op in eight per step (benchmarks/train_throughput.py).
     """
 
-    def __init__(self, net: NoiseNet, cond: torch.Tensor, schedule: Schedule):
+    def __init__(self, net: NoiseNet, cond: torch.Tensor | None, schedule: Schedule,
+                 cond_rows: torch.Tensor | None = None):
         self.net = net
         table = net.cached_time_table(schedule)
-        bias = table.unsqueeze(1) + net.in_c(cond).unsqueeze(0)  # (K, B, H0)
+        self.row_exact = cond_rows is not None
+        if self.row_exact:
+            self.compiled_max_batch = math.inf  # every batch size on the row-wise kernel
+        else:
+            cond_rows = net.in_c(cond)
+        bias = table.unsqueeze(1) + cond_rows.unsqueeze(0)  # (K, B, H0)
         self.bias = bias
         self.rows = bias.unbind(0)
         self.w_x = net.in_x.weight.t()  # (A, H0)
@@ -203,7 +213,8 @@ class BoundNoiseNet:
         return torch.addmm(base, self._features(x, j), self.w_out, alpha=self.fast_eps[j]).clamp_(-1.0, 1.0)
 
     compiled_max_batch = CHAIN_KERNEL_MAX_BATCH
-    """Batches up to this size run the whole chain in one compiled call (`compiled_chain`)."""
+    """Batches up to this size run the whole chain in one compiled call (`compiled_chain`); any size when the
+    condition was bound row by row."""
 
     def kernel_weights(self) -> KernelWeights:
         """The network's weights as the numba kernels take them, packed once per parameter version."""
@@ -232,7 +243,7 @@ class DiffusionActor(nn.Module):
                schedule: Schedule | None = None, generator: torch.Generator | None = None,
                noise: torch.Tensor | None = None, guidance: Sequence[GuidanceTerm] | None = None,
                noise_scale: float = 1.0, return_x0_hats: bool = False, on_guided_step=None, repeats: int = 1,
-               sampler=sample):
+               sampler=sample, row_exact: bool = False):
         """Draw `repeats` actions per state (one by default); the encoder runs once per state, not once per
         denoising step or per draw.
 
@@ -244,15 +255,28 @@ class DiffusionActor(nn.Module):
             repeats: chains per state; the output rows are state-major (row b repeats + j is state b's j-th).
             sampler: the reverse chain, `sample`'s signature (`colson.guidance.kernel.guided_chain` compiles
                 guided chains).
+            row_exact: encode each state on its own (`colson.nets.compiled`) and run the unguided chain
+                compiled whatever the batch size, so that a row's actions are the same bits in any batch
+                (evaluation's path); False keeps torch's batched products (training, the oracle).
 
         Returns:
             (B repeats, A) actions in [-1, 1] (and (K, B repeats, A) x0_hats with `return_x0_hats`).
         """
         schedule = self.schedule if schedule is None else schedule
-        cond = self.encoder(robot, humans, mask)  # (B, E)
-        if repeats != 1:
-            cond = cond.repeat_interleave(repeats, 0)  # (B repeats, E)
-        eps_fn = self.eps_net.bind(cond, schedule)
-        return sampler(eps_fn, schedule, (cond.shape[0], self.action_dim), noise=noise, generator=generator,
+        if row_exact:
+            from colson.nets.compiled import condition_rows
+
+            rows = torch.from_numpy(condition_rows(self, robot.numpy(), humans.numpy(), mask.numpy()))  # (B, H0)
+            if repeats != 1:
+                rows = rows.repeat_interleave(repeats, 0)  # (B repeats, H0)
+            eps_fn = self.eps_net.bind(None, schedule, cond_rows=rows)
+            batch = rows.shape[0]
+        else:
+            cond = self.encoder(robot, humans, mask)  # (B, E)
+            if repeats != 1:
+                cond = cond.repeat_interleave(repeats, 0)  # (B repeats, E)
+            eps_fn = self.eps_net.bind(cond, schedule)
+            batch = cond.shape[0]
+        return sampler(eps_fn, schedule, (batch, self.action_dim), noise=noise, generator=generator,
                        guidance=guidance, noise_scale=noise_scale, return_x0_hats=return_x0_hats,
                        on_guided_step=on_guided_step)

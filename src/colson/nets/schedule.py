@@ -41,6 +41,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 GuidanceTerm = tuple[Callable[[torch.Tensor, int], torch.Tensor], float]
@@ -217,3 +218,23 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
     if return_x0_hats:
         return x, torch.stack(x0_hats)  # (K, B, A)
     return x
+
+
+def row_noise(rngs: Sequence[np.random.Generator], num_steps: int, action_dim: int = 2,
+              samples: int = 1) -> torch.Tensor:
+    """The chain's noise, each row's from its own generator, so a row's actions do not depend on its batch.
+
+    Args:
+        rngs: one generator per row.
+        num_steps: K, the chain length.
+        action_dim: A.
+        samples: chains per row (a best-of-N policy); 1 draws exactly what a one-chain row always drew.
+
+    Returns:
+        (K + 1, B samples, A) float32 standard normal draws, the layout `colson.nets.schedule.sample` takes,
+        row b samples + j being row b's j-th chain.
+    """
+    if len(rngs) == 0:
+        return torch.zeros((num_steps + 1, 0, action_dim), dtype=torch.float32)
+    draws = np.stack([rng.standard_normal((num_steps + 1, samples, action_dim)) for rng in rngs], axis=1)
+    return torch.from_numpy(draws.reshape(num_steps + 1, len(rngs) * samples, action_dim).astype(np.float32))
