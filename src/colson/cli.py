@@ -146,7 +146,8 @@ def run_cmd(out, episodes):
 @click.option("--verify", is_flag=True, default=False,
               help="Instead: re-run each result file under RESULTS_DIR (and its subfolders) from its recorded config "
                    "and list every case record that differs; exit 1 if any differs or cannot be checked.")
-@click.option("--cases", type=int, default=20, show_default=True, help="With --verify: first cases per file.")
+@click.option("--cases", type=click.IntRange(min=1), default=20, show_default=True,
+              help="With --verify: first cases per file.")
 @click.option("--allow-skipped", is_flag=True, default=False,
               help="With --verify: files that cannot be checked (no per-case records, policy file absent) do not "
                    "fail the run.")
