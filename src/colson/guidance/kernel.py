@@ -24,11 +24,10 @@ Cost gradients, with v = action_to_velocity(x0) (Eq. (0) of `colson.guidance.cos
                   exp(-xi^2) (dc/da - 2 c xi a / |a|)         (c > 0, approaching)
                   0                                          (moving away);   dJ/dv = -dt dJ/da
 
-Each row is computed on its own, so given its network condition a case's actions are the same bits whatever
-its batch or worker: a one-robot ROS 2 node and a 500-case evaluation play a case alike. (The condition comes
-from torch's encoder, whose products round alike from four rows up; `GuidedDiffusionRobot` pads short batches
-to GUIDED_MIN_ROWS for it and samples only the live rows here. The torch sampler's own chain still rounds
-differently between batch sizes.) Network arithmetic is float32 like torch's, the costs and the backward pass
+Each row is computed on its own, so a case's actions are the same bits whatever its batch or worker: a
+one-robot ROS 2 node and a 500-case evaluation play a case alike. (Its network condition comes from the
+row-exact encoder, `colson.nets.compiled`; the torch sampler's own chain still rounds differently between batch
+sizes.) Network arithmetic is float32 like torch's, the costs and the backward pass
 float64; actions equal the torch sampler's to float32 rounding (tests/guidance/test_kernel.py holds it as the
 oracle), which guided rollouts amplify into other episodes (docs/DESIGN.md, "Guided sampler"). It is the default
 (`GuidedDiffusionRobot(sampler="compiled")`, `colson eval --guided-sampler`): 45x the torch sampler's speed for
