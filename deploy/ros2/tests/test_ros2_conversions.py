@@ -1,6 +1,7 @@
 """Message conversions, without ROS: plain stand-ins with the messages' attribute layout."""
 
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,8 @@ import pytest
 
 from colson_ros2 import conversions as cv
 
+NAN, INF = float("nan"), float("inf")
+
 
 def _quat(yaw):
     return NS(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
@@ -18,7 +21,15 @@ def _quat(yaw):
 
 def _odom(x, y, yaw, vx_body, vy_body):
     return NS(pose=NS(pose=NS(position=NS(x=x, y=y, z=0.0), orientation=_quat(yaw))),
-              twist=NS(twist=NS(linear=NS(x=vx_body, y=vy_body, z=0.0))))
+              twist=NS(twist=NS(linear=NS(x=vx_body, y=vy_body, z=0.0), angular=NS(x=0.0, y=0.0, z=0.0))))
+
+
+def _field(msg, path):
+    """The object holding the last attribute of a dotted `path`, and that attribute's name."""
+    *parents, name = path.split(".")
+    for parent in parents:
+        msg = getattr(msg, parent)
+    return msg, name
 
 
 def _twist():
@@ -46,6 +57,70 @@ def test_odometry_twist_is_turned_from_body_to_world():
     np.testing.assert_allclose([s.vx, s.vy], [-0.2, 0.5], atol=1e-12)
 
 
+ODOMETRY_FIELDS = ([f"pose.pose.position.{k}" for k in "xyz"] + [f"pose.pose.orientation.{k}" for k in "xyzw"]
+                   + [f"twist.twist.{part}.{k}" for part in ("linear", "angular") for k in "xyz"])
+
+
+@pytest.mark.parametrize("bad", [NAN, INF, -INF])
+@pytest.mark.parametrize("field", ODOMETRY_FIELDS)
+def test_odometry_refuses_nan_or_inf_anywhere_in_pose_or_twist(field, bad):
+    msg = _odom(1.0, -2.0, 0.3, 0.5, 0.2)
+    setattr(*_field(msg, field), bad)
+    with pytest.raises(cv.InvalidInput, match=f"^{re.escape(field)} is {bad}, not a finite number$"):
+        cv.odometry_to_state(msg)
+
+
+@pytest.mark.parametrize("field, value, bound", [
+    ("pose.pose.position.x", 1e30, "10000 m"), ("pose.pose.position.y", -1e4 - 1, "10000 m"),
+    ("pose.pose.position.z", 2e4, "10000 m"), ("twist.twist.linear.x", 1e30, "100 m/s"),
+    ("twist.twist.linear.y", -101.0, "100 m/s")])
+def test_odometry_refuses_absurd_positions_and_speeds(field, value, bound):
+    msg = _odom(1.0, -2.0, 0.3, 0.5, 0.2)
+    setattr(*_field(msg, field), value)
+    message = f"|{field}| = {abs(value):g} {bound.split()[1]} exceeds the bound of {bound}"
+    with pytest.raises(cv.InvalidInput, match=re.escape(message)):
+        cv.odometry_to_state(msg)
+
+
+def test_odometry_at_the_bounds_is_accepted():
+    s = cv.odometry_to_state(_odom(cv.MAX_COORDINATE, 0.0, 0.0, cv.MAX_SPEED, -cv.MAX_SPEED))
+    assert s == (1e4, 0.0, 100.0, -100.0, 0.0)
+    assert cv.odometry_to_state(_odom(6000.0, -8000.0, 0.0, 0.0, 0.0))[:2] == (6000.0, -8000.0)  # 1e4 m away
+
+
+def test_the_bound_is_on_the_distance_from_the_origin_which_the_policy_frame_keeps():
+    """Each coordinate within 1e4 m is not enough: turned into the policy frame, (9000, 9000) has y = 12728 m."""
+    with pytest.raises(cv.InvalidInput, match=re.escape(
+            "pose.pose.position (9000, 9000) is 12727.9 m from the origin, beyond the bound of 10000 m")):
+        cv.odometry_to_state(_odom(9000.0, 9000.0, 0.0, 0.0, 0.0))
+    with pytest.raises(cv.InvalidInput, match=re.escape("poses[1].position (-9000, 9000) is 12727.9 m")):
+        cv.pose_array_to_positions(_people((0.0, 0.0), (-9000.0, 9000.0)))
+    with pytest.raises(cv.InvalidInput, match=re.escape("pose.position (9000, -9000) is 12727.9 m")):
+        cv.point_of(NS(pose=NS(position=NS(x=9000.0, y=-9000.0, z=0.0))))
+    with pytest.raises(cv.InvalidInput, match=re.escape("walls[0, 1] (9000, 9000) is 12727.9 m")):
+        cv.walls_from_flat([0, 0, 9000, 9000])
+    p = cv.checked_points("goal", (6000.0, 8000.0))
+    for angle in np.linspace(-math.pi, math.pi, 17):
+        assert (np.abs(cv.rotate(p, angle)) <= cv.MAX_COORDINATE * (1 + 1e-12)).all()
+
+
+@pytest.mark.parametrize("q", [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e-9, 1e-9), (-0.0, 0.0, 0.0, -0.0)])
+def test_a_quaternion_of_zero_norm_is_refused(q):
+    with pytest.raises(cv.InvalidInput, match="orientation .* has zero norm"):
+        cv.yaw_from_quaternion(NS(x=q[0], y=q[1], z=q[2], w=q[3]))
+    msg = _odom(0.0, 0.0, 0.0, 0.0, 0.0)
+    msg.pose.pose.orientation = NS(x=q[0], y=q[1], z=q[2], w=q[3])
+    with pytest.raises(cv.InvalidInput, match=r"^pose\.pose\.orientation \(.*\) has zero norm"):
+        cv.odometry_to_state(msg)
+
+
+@pytest.mark.parametrize("scale", [1e-5, 0.5, 3.0, 1e200])
+def test_a_quaternion_that_is_not_unit_gives_the_yaw_it_stands_for(scale):
+    q = _quat(0.7)
+    yaw = cv.yaw_from_quaternion(NS(x=0.0, y=0.0, z=scale * q.z, w=scale * q.w))
+    assert math.isclose(yaw, 0.7, abs_tol=1e-12)
+
+
 def test_world_to_body_inverts_body_to_world():
     rng = np.random.default_rng(0)
     for _ in range(20):
@@ -62,6 +137,48 @@ def test_pose_array_and_points():
     np.testing.assert_array_equal(cv.point_of(NS(point=NS(x=-1.0, y=2.0))), [-1.0, 2.0])  # PointStamped
 
 
+def _people(*points):
+    return NS(poses=[NS(position=NS(x=x, y=y, z=0.0), orientation=NS(x=NAN, y=0.0, z=0.0, w=0.0))
+                     for x, y in points])
+
+
+@pytest.mark.parametrize("bad, message", [
+    (NAN, "{} is nan, not a finite number"), (INF, "{} is inf, not a finite number"),
+    (-INF, "{} is -inf, not a finite number"), (1e30, "|{}| = 1e+30 m exceeds the bound of 10000 m")])
+@pytest.mark.parametrize("k", ["x", "y", "z"])
+def test_one_bad_pedestrian_refuses_the_whole_message(bad, message, k):
+    msg = _people((1.0, 2.0), (-3.0, 0.5), (0.0, 1.0))
+    setattr(msg.poses[1].position, k, bad)
+    with pytest.raises(cv.InvalidInput, match=re.escape(message.format(f"poses[1].position.{k}"))):
+        cv.pose_array_to_positions(msg)
+
+
+def test_pedestrian_orientations_are_not_read():
+    """Detectors without a heading leave it unset or zero; a NaN one stops nothing, since it is never used."""
+    np.testing.assert_array_equal(cv.pose_array_to_positions(_people((1.0, 2.0))), [[1.0, 2.0]])
+
+
+@pytest.mark.parametrize("bad", [NAN, INF, -INF, 1e30, -1.0001e4])
+def test_goal_and_companion_points_refuse_nan_inf_and_absurd_coordinates(bad):
+    for k in "xyz":
+        goal = NS(pose=NS(position=NS(x=1.0, y=2.0, z=0.0), orientation=_quat(0.0)))
+        setattr(goal.pose.position, k, bad)
+        with pytest.raises(cv.InvalidInput, match=re.escape(f"pose.position.{k}")):
+            cv.point_of(goal)
+        target = NS(point=NS(x=1.0, y=2.0, z=0.0))
+        setattr(target.point, k, bad)
+        with pytest.raises(cv.InvalidInput, match=re.escape(f"point.{k}")):
+            cv.point_of(target)
+
+
+def test_checked_array_names_the_first_bad_element():
+    with pytest.raises(cv.InvalidInput, match=r"^pedestrians\[1, 0\] is nan, not a finite number$"):
+        cv.checked_array("pedestrians", [[0.0, 1.0], [NAN, INF]], cv.MAX_COORDINATE)
+    with pytest.raises(cv.InvalidInput, match=r"^\|speed\| = 3 m/s exceeds the bound of 2 m/s$"):
+        cv.checked_array("speed", -3.0, 2.0, "m/s")
+    assert cv.checked_array("empty", np.zeros((0, 2)), 1.0).shape == (0, 2)
+
+
 def test_stamp_seconds_treats_zero_as_unset():
     assert cv.stamp_seconds(NS(stamp=NS(sec=0, nanosec=0))) is None
     assert cv.stamp_seconds(NS(stamp=NS(sec=3, nanosec=250_000_000))) == pytest.approx(3.25)
@@ -73,8 +190,12 @@ def test_walls_from_flat():
     assert cv.walls_from_flat([]).shape == (0, 2, 2)
     with pytest.raises(ValueError, match="multiple of 4"):
         cv.walls_from_flat([0, 0, 1])
-    with pytest.raises(ValueError, match="finite"):
+    with pytest.raises(cv.InvalidInput, match=r"walls\[3\] is nan, not a finite number"):
         cv.walls_from_flat([0, 0, 1, float("nan")])
+    with pytest.raises(cv.InvalidInput, match=r"walls\[1\] is -inf"):
+        cv.walls_from_flat([0, -INF, 1, 0])
+    with pytest.raises(cv.InvalidInput, match=r"\|walls\[6\]\| = 1e\+30 m exceeds the bound of 10000 m"):
+        cv.walls_from_flat([0, 0, 1, 0, 0, 0, 1e30, 0])
 
 
 def test_nearest_wall_point_matches_the_simulator_kernel():
@@ -118,6 +239,12 @@ def test_goal_frame_puts_the_goal_along_plus_y(goal):
 def test_clip_speed_keeps_direction():
     np.testing.assert_allclose(cv.clip_speed([3.0, 4.0], 1.0), [0.6, 0.8])
     np.testing.assert_array_equal(cv.clip_speed([0.3, 0.4], 1.0), [0.3, 0.4])
+    np.testing.assert_allclose(cv.clip_speed([1e308, -1e308], 1.0), [0.5 ** 0.5, -(0.5 ** 0.5)])  # no overflow
+
+
+@pytest.mark.parametrize("v", [(NAN, 0.0), (0.0, NAN), (INF, 0.0), (-INF, 1.0), (INF, INF), (NAN, -INF)])
+def test_clip_speed_maps_nan_and_inf_to_zero(v):
+    np.testing.assert_array_equal(cv.clip_speed(v, 1.0), [0.0, 0.0])
 
 
 def test_fill_twist_is_planar_with_no_rotation():

@@ -1,12 +1,16 @@
-"""The node's controller without ROS: stop conditions, frames, bounds, and observations equal to the simulator's."""
+"""The node's controller without ROS: stop conditions, frames, bounds, observations equal to the simulator's, and
+refusal of non-finite or absurd inputs."""
 
 import math
+from types import SimpleNamespace as NS
 
 import numpy as np
 import pytest
 
-from colson_ros2.conversions import RobotState, rotate
-from colson_ros2.navigator import Navigator, NavigatorConfig
+from colson_ros2.conversions import InvalidInput, RobotState, odometry_to_state, rotate
+from colson_ros2.navigator import STATUSES, Command, Navigator, NavigatorConfig
+
+NAN, INF = float("nan"), float("inf")
 
 
 class Capture:
@@ -33,16 +37,16 @@ def test_stops_until_every_input_is_there_and_fresh_then_at_the_goal():
     nav.update_robot(RobotState(0.0, -4.0, 0.0, 0.0, 0.0), 0.0)
     assert nav.step(0.0).status == "no_pedestrians"
     nav.update_pedestrians(np.zeros((0, 2)), 0.0)  # an empty crowd is a valid message
-    assert nav.step(0.0) == (0.0, 0.0, "no_goal")
+    assert nav.step(0.0) == Command(0.0, 0.0, "no_goal")
     nav.set_goal((0.0, 4.0))
     cmd = nav.step(0.1)
     assert cmd.status == "ok" and math.hypot(cmd.vx, cmd.vy) > 0
-    assert nav.step(0.6) == (0.0, 0.0, "stale_odometry")
+    assert nav.step(0.6) == Command(0.0, 0.0, "stale_odometry")
     nav.update_robot(RobotState(0.0, -4.0, 0.0, 0.0, 0.0), 0.6)
     assert nav.step(0.6).status == "stale_pedestrians"
     nav.update_pedestrians(np.zeros((0, 2)), 0.6)
     nav.update_robot(RobotState(0.1, 3.8, 0.0, 0.0, 0.0), 0.6)  # within 0.3 m
-    assert nav.step(0.6) == (0.0, 0.0, "goal_reached")
+    assert nav.step(0.6) == Command(0.0, 0.0, "goal_reached")
     nav.update_robot(RobotState(0.0, 3.0, 0.0, 0.0, 0.0), 0.7)  # drifted away: still done
     assert nav.step(0.7).status == "goal_reached"
     nav.set_goal((0.0, 4.0))  # the same goal repeated
@@ -161,3 +165,166 @@ def test_policies_the_node_cannot_run_are_refused(tmp_path):
         NavigatorConfig(guided_sampler="jit")
     with pytest.raises(ValueError, match="guidance_samples must be an integer >= 1"):
         NavigatorConfig(guidance_samples=0)
+
+
+def _moving(cmd):
+    return cmd.status == "ok" and math.hypot(cmd.vx, cmd.vy) > 0 and cmd.reason == ""
+
+
+ROBOT = (0.0, -4.0, 0.0, 0.0, 0.3)
+BAD_ROBOTS = [  # (RobotState fields, reason)
+    ((NAN, -4.0, 0.0, 0.0, 0.3), "robot position[0] is nan, not a finite number"),
+    ((0.0, INF, 0.0, 0.0, 0.3), "robot position[1] is inf, not a finite number"),
+    ((0.0, -4.0, -INF, 0.0, 0.3), "robot velocity[0] is -inf, not a finite number"),
+    ((0.0, -4.0, 0.0, 0.0, NAN), "robot yaw is nan, not a finite number"),
+    ((1e30, -4.0, 0.0, 0.0, 0.3), "|robot position[0]| = 1e+30 m exceeds the bound of 10000 m"),
+    ((9e3, -9e3, 0.0, 0.0, 0.3), "robot position (9000, -9000) is 12727.9 m from the origin, beyond the bound of "
+                                 "10000 m"),
+    ((0.0, -4.0, 0.0, 1e3, 0.3), "|robot velocity[1]| = 1000 m/s exceeds the bound of 100 m/s"),
+]
+
+
+@pytest.mark.parametrize("bad, reason", BAD_ROBOTS)
+def test_invalid_odometry_stops_the_robot_until_valid_odometry_arrives(bad, reason):
+    nav = Navigator(NavigatorConfig(), robot=Capture())
+    _ready(nav, robot=ROBOT[:2], yaw=ROBOT[4])
+    assert _moving(nav.step(0.0))
+    with pytest.raises(InvalidInput, match="robot"):
+        nav.update_robot(RobotState(*bad), 0.1)
+    assert nav.step(0.1) == Command(0.0, 0.0, "invalid_odometry", reason)
+    assert nav.step(0.2).status == "invalid_odometry"  # lasts: the valid odometry before it is not used
+    nav.update_pedestrians(np.array([[1.0, 0.0]]), 0.3)
+    nav.update_robot(RobotState(*ROBOT), 0.3)  # recovers by itself
+    assert _moving(nav.step(0.3))
+
+
+@pytest.mark.parametrize("bad, reason", [
+    ([[1.0, 0.0], [NAN, 2.0]], "pedestrians[1, 0] is nan, not a finite number"),
+    ([[1.0, INF]], "pedestrians[0, 1] is inf, not a finite number"),
+    ([[1.0, 0.0], [0.0, -1e30]], "|pedestrians[1, 1]| = 1e+30 m exceeds the bound of 10000 m"),
+    ([[8e3, 8e3], [1.0, 0.0]], "pedestrians[0] (8000, 8000) is 11313.7 m from the origin, beyond the bound of "
+                               "10000 m")])
+def test_invalid_pedestrians_stop_the_robot_until_valid_ones_arrive(bad, reason):
+    nav = Navigator(NavigatorConfig(), robot=Capture())
+    _ready(nav, peds=((1.0, 0.0),))
+    with pytest.raises(InvalidInput):
+        nav.update_pedestrians(np.array(bad), 0.1)
+    nav.update_robot(RobotState(*ROBOT), 0.1)
+    assert nav.step(0.1) == Command(0.0, 0.0, "invalid_pedestrians", reason)
+    nav.update_pedestrians(np.array([[1.1, 0.0]]), 0.25)
+    assert _moving(nav.step(0.25))
+    # the refused message left no trace: the velocity is differenced against the last valid one, at t = 0
+    np.testing.assert_allclose(nav.robot.obs.humans[0, 0, 2:], rotate((0.1 / 0.25, 0.0), nav._angle), atol=1e-6)
+
+
+@pytest.mark.parametrize("bad, reason", [((NAN, 4.0), "goal[0] is nan, not a finite number"),
+                                         ((0.0, -INF), "goal[1] is -inf, not a finite number"),
+                                         ((1e30, 1e30), "|goal[0]| = 1e+30 m exceeds the bound of 10000 m"),
+                                         ((-8e3, 7e3), "goal (-8000, 7000) is 10630.1 m from the origin")])
+def test_an_invalid_goal_stops_the_robot_until_a_valid_goal_arrives(bad, reason):
+    nav = Navigator(NavigatorConfig(), robot=Capture())
+    _ready(nav)
+    assert _moving(nav.step(0.0))
+    angle = nav._angle
+    with pytest.raises(InvalidInput, match="goal"):
+        nav.set_goal(bad)
+    cmd = nav.step(0.1)
+    assert cmd[:3] == (0.0, 0.0, "invalid_goal") and cmd.reason.startswith(reason)  # not to the goal it replaced
+    nav.set_goal((0.0, 4.0))  # the same goal again ends the refusal and changes nothing else
+    assert _moving(nav.step(0.2)) and nav._angle == angle
+
+
+def test_a_refused_first_message_reads_invalid_not_missing():
+    nav = Navigator(NavigatorConfig(), robot=Capture())
+    with pytest.raises(InvalidInput):
+        nav.update_robot(RobotState(NAN, 0.0, 0.0, 0.0, 0.0), 0.0)
+    assert nav.step(0.0).status == "invalid_odometry"
+    assert nav.step(5.0).status == "invalid_odometry"  # until valid odometry arrives, however long
+    nav.update_robot(RobotState(*ROBOT), 5.0)
+    assert nav.step(5.0).status == "no_pedestrians"
+    with pytest.raises(InvalidInput):
+        nav.set_goal((INF, 0.0))
+    nav.update_pedestrians(np.zeros((0, 2)), 5.0)
+    assert nav.step(5.0).status == "invalid_goal"
+
+
+def test_refusals_are_reported_in_the_order_of_statuses():
+    nav = Navigator(NavigatorConfig(), robot=Capture())
+    _ready(nav)
+    for call in (lambda: nav.set_goal((NAN, 0.0)), lambda: nav.update_pedestrians([[INF, 0.0]], 0.0),
+                 lambda: nav.update_robot(RobotState(NAN, 0.0, 0.0, 0.0, 0.0), 0.0)):
+        with pytest.raises(InvalidInput):
+            call()
+    statuses = []
+    for fix in (lambda: nav.update_robot(RobotState(*ROBOT), 0.0), lambda: nav.update_pedestrians([[1.0, 0.0]], 0.1),
+                lambda: nav.set_goal((0.0, 4.0))):
+        statuses.append(nav.step(0.1).status)
+        fix()
+    statuses.append(nav.step(0.1).status)
+    assert statuses == ["invalid_odometry", "invalid_pedestrians", "invalid_goal", "ok"]
+    assert [STATUSES.index(s) for s in statuses[:3]] == sorted(STATUSES.index(s) for s in statuses[:3])
+
+
+def test_refuse_takes_a_conversion_failure_upstream():
+    """The node's path: the conversion of the message raises, and the navigator is told."""
+    nav = Navigator(NavigatorConfig(), robot=Capture())
+    _ready(nav)
+    msg = NS(pose=NS(pose=NS(position=NS(x=0.0, y=-4.0, z=0.0), orientation=NS(x=0.0, y=0.0, z=0.0, w=0.0))),
+             twist=NS(twist=NS(linear=NS(x=0.0, y=0.0, z=0.0), angular=NS(x=0.0, y=0.0, z=0.0))))
+    with pytest.raises(InvalidInput) as exc:
+        odometry_to_state(msg)
+    nav.refuse("odometry", str(exc.value))
+    cmd = nav.step(0.0)
+    assert (cmd.vx, cmd.vy, cmd.status) == (0.0, 0.0, "invalid_odometry") and "zero norm" in cmd.reason
+    assert cmd.status_line() == f"invalid_odometry: {cmd.reason}"
+    nav.refuse("walls", "walls[3] is nan, not a finite number")  # optional: the last valid walls stand
+    nav.refuse("companion", "point.x is nan, not a finite number")
+    nav.update_robot(RobotState(*ROBOT), 0.0)
+    assert _moving(nav.step(0.0)) and nav.step(0.0).status_line() == "ok"
+    with pytest.raises(ValueError, match="source must be one of odometry, pedestrians, goal, walls, companion"):
+        nav.refuse("lidar", "?")
+
+
+def test_invalid_walls_and_companion_are_refused_and_the_last_valid_ones_stand():
+    nav = Navigator(NavigatorConfig(), robot=Capture())
+    _ready(nav)
+    walls = np.array([[[-1.0, -5.0], [-1.0, 5.0]]])
+    nav.set_walls(walls)
+    nav.update_companion((0.5, -3.0), 0.0)
+    with pytest.raises(InvalidInput, match=r"walls\[0, 1, 0\] is nan"):
+        nav.set_walls(np.array([[[-1.0, -5.0], [NAN, 5.0]]]))
+    with pytest.raises(InvalidInput, match=r"companion target\[1\] is inf"):
+        nav.update_companion((0.5, INF), 0.1)
+    with pytest.raises(InvalidInput, match="exceeds the bound"):
+        nav.update_companion((1e30, 0.0), 0.1)
+    assert _moving(nav.step(0.1))
+    obs = nav.robot.obs
+    assert np.isfinite(obs.wall_point).all() and np.isfinite(obs.target_prev_pos).all()
+    np.testing.assert_allclose(obs.wall_point[0], rotate((-1.0, -4.0), nav._angle), atol=1e-9)
+    np.testing.assert_allclose(obs.target_prev_pos[0], rotate((0.5, -3.0), nav._angle), atol=1e-9)
+
+
+@pytest.mark.parametrize("v", [(NAN, 0.5), (0.0, INF), (-INF, NAN)])
+def test_a_nan_or_inf_action_stops_the_robot(v):
+    policy = Capture(v)
+    nav = Navigator(NavigatorConfig(), robot=policy)
+    _ready(nav)
+    cmd = nav.step(0.0)
+    assert (cmd.vx, cmd.vy, cmd.status) == (0.0, 0.0, "non_finite_action") and "the policy returned" in cmd.reason
+    policy.v = np.array([0.0, 0.5])
+    assert _moving(nav.step(0.1))
+
+
+def test_tiny_policy_is_finite_up_to_the_coordinate_bound_and_absurd_inputs_never_reach_it(tiny_policy):
+    """Up to the bound the policy works; coordinates of 1e30 made it return NaN before they were refused."""
+    nav = Navigator(NavigatorConfig(policy=str(tiny_policy)))
+    for scale in (1.0, 1e2, 7e3):  # (7000, -7000) is 9900 m from the origin
+        nav.update_robot(RobotState(scale, -scale, 0.0, 0.0, 0.0), 0.0)
+        nav.update_pedestrians(np.array([[scale - 1, -scale + 1], [-scale, scale]]), 0.0)
+        nav.set_goal((-scale, scale))
+        nav.set_walls(np.array([[[-scale, -scale], [scale, scale]]]))
+        cmd = nav.step(0.0)
+        assert cmd.status == "ok" and np.isfinite([cmd.vx, cmd.vy]).all() and math.hypot(cmd.vx, cmd.vy) > 0
+    with pytest.raises(InvalidInput):
+        nav.update_robot(RobotState(1e30, -1e30, 0.0, 0.0, 0.0), 0.1)
+    assert nav.step(0.1)[:3] == (0.0, 0.0, "invalid_odometry")

@@ -14,6 +14,11 @@ Frames (REP 103 / REP 105):
   features are world-aligned rather than egocentric, so this keeps what they see close to what they learned.
 
 Angles are radians, counter-clockwise; `rotate(v, a)` turns vectors by +a.
+
+Every conversion of an input checks it and raises `InvalidInput`, naming the field, for a NaN or infinite
+value, a quaternion of zero norm, a point farther than `MAX_COORDINATE` from the world origin, or a speed
+beyond `MAX_SPEED`: nothing non-finite or absurd reaches the policy, which turns coordinates of 1e30 into NaN
+velocities.
 """
 
 from __future__ import annotations
@@ -22,6 +27,71 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+
+MAX_COORDINATE = 1e4
+"""Largest distance (m) from the world origin of any input point, in the plane (and largest |z|): a site
+20 km across. A point beyond it is a broken sensor or a wrong unit, not a place. The policies were trained
+within about 10 m and stay finite out to 1e6 m, but coordinates of 1e30 overflow their float32 arithmetic into
+NaN actions, and colson's own observation check takes no coordinate beyond 1e4 m. The bound is on the distance
+rather than on each coordinate because the node turns the world about its origin into the policy frame
+(`goal_frame_angle`): a distance survives the turn, a bound on x and y would grow by up to sqrt(2)."""
+MAX_SPEED = 100.0
+"""Largest |component| (m/s) of the odometry's linear velocity accepted; the policies' features are relative
+velocities of pedestrians walking at about 1 m/s."""
+MIN_QUATERNION_NORM = 1e-6
+"""A quaternion shorter than this is no rotation (drivers that leave the orientation unset send (0, 0, 0, 0));
+any longer one is normalised, so that its yaw is the rotation it stands for."""
+
+
+class InvalidInput(ValueError):
+    """An input the node refuses: a NaN or infinite value, a zero quaternion, or a value beyond its bound."""
+
+
+def checked(name: str, value, bound: float = math.inf, unit: str = "m") -> float:
+    """`value` as a float.
+
+    Raises:
+        InvalidInput: naming `name`, when the value is NaN or infinite or |value| > bound.
+    """
+    v = float(value)
+    if not math.isfinite(v):
+        raise InvalidInput(f"{name} is {v}, not a finite number")
+    if abs(v) > bound:
+        raise InvalidInput(f"|{name}| = {abs(v):g} {unit} exceeds the bound of {bound:g} {unit}")
+    return v
+
+
+def checked_array(name: str, values, bound: float = math.inf, unit: str = "m") -> np.ndarray:
+    """`values` as a float64 array (a copy), checked element by element as `checked` does.
+
+    Raises:
+        InvalidInput: naming the first bad element, e.g. ``pedestrians[1, 0] is nan, not a finite number``.
+    """
+    a = np.array(values, dtype=np.float64)
+    bad = ~(np.abs(a) <= bound)  # NaN compares False, so it is bad too
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        checked(f"{name}[{', '.join(map(str, index))}]" if index else name, a[index], bound, unit)
+    return a
+
+
+def checked_points(name: str, values, bound: float = MAX_COORDINATE) -> np.ndarray:
+    """(..., 2) planar points as a float64 array (a copy), each coordinate finite and each point at most
+    `bound` from the origin.
+
+    Raises:
+        InvalidInput: naming the first bad coordinate or point, e.g.
+            ``goal (9000, 9000) is 12727.9 m from the origin, beyond the bound of 10000 m``.
+    """
+    a = checked_array(name, values, bound)
+    d = np.hypot(a[..., 0], a[..., 1])  # (...,)
+    if (d > bound).any():
+        index = tuple(int(i) for i in np.argwhere(d > bound)[0])
+        where = f"{name}[{', '.join(map(str, index))}]" if index else name
+        x, y = a[index]
+        raise InvalidInput(f"{where} ({x:g}, {y:g}) is {d[index]:g} m from the origin, beyond the bound of "
+                           f"{bound:g} m")
+    return a
 
 
 class RobotState(NamedTuple):
@@ -34,9 +104,18 @@ class RobotState(NamedTuple):
     yaw: float
 
 
-def yaw_from_quaternion(q) -> float:
-    """Heading about +z of a geometry_msgs/Quaternion (x, y, z, w); roll and pitch are ignored."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+def yaw_from_quaternion(q, name: str = "orientation") -> float:
+    """Heading about +z of a geometry_msgs/Quaternion (x, y, z, w); roll and pitch are ignored.
+
+    Raises:
+        InvalidInput: a non-finite component, or a norm below `MIN_QUATERNION_NORM`.
+    """
+    x, y, z, w = (checked(f"{name}.{k}", getattr(q, k)) for k in "xyzw")
+    norm = math.hypot(x, y, z, w)  # scaled inside, so that 1e300 components do not overflow
+    if norm < MIN_QUATERNION_NORM:
+        raise InvalidInput(f"{name} ({x:g}, {y:g}, {z:g}, {w:g}) has zero norm, so it is no rotation")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def rotate(v, angle: float) -> np.ndarray:
@@ -50,29 +129,56 @@ def odometry_to_state(msg) -> RobotState:
     """nav_msgs/Odometry -> world-frame pose and velocity.
 
     The twist is in the body frame (the message's child frame), so it is turned by the yaw into the world
-    frame; a holonomic base reports a lateral linear.y there.
+    frame; a holonomic base reports a lateral linear.y there. The covariances are not read.
+
+    Raises:
+        InvalidInput: a NaN or infinite value anywhere in the pose or twist, a zero quaternion, a position
+            beyond `MAX_COORDINATE` or a linear velocity component beyond `MAX_SPEED`.
     """
-    p = msg.pose.pose.position
-    yaw = yaw_from_quaternion(msg.pose.pose.orientation)
-    t = msg.twist.twist.linear
-    vx, vy = rotate((t.x, t.y), yaw)
-    return RobotState(float(p.x), float(p.y), float(vx), float(vy), yaw)
+    pose, twist = msg.pose.pose, msg.twist.twist
+    px, py, _ = (checked(f"pose.pose.position.{k}", getattr(pose.position, k), MAX_COORDINATE) for k in "xyz")
+    checked_points("pose.pose.position", (px, py))
+    yaw = yaw_from_quaternion(pose.orientation, "pose.pose.orientation")
+    vx, vy, _ = (checked(f"twist.twist.linear.{k}", getattr(twist.linear, k), MAX_SPEED, "m/s") for k in "xyz")
+    for k in "xyz":
+        checked(f"twist.twist.angular.{k}", getattr(twist.angular, k), unit="rad/s")
+    vx, vy = rotate((vx, vy), yaw)
+    return RobotState(px, py, float(vx), float(vy), yaw)
 
 
 def pose_array_to_positions(msg) -> np.ndarray:
-    """geometry_msgs/PoseArray -> (N, 2) pedestrian positions; orientations are ignored."""
-    return np.array([(p.position.x, p.position.y) for p in msg.poses], dtype=np.float64).reshape(-1, 2)
+    """geometry_msgs/PoseArray -> (N, 2) pedestrian positions; orientations are ignored (and not checked:
+    detectors without a heading leave them zero).
+
+    Raises:
+        InvalidInput: a position coordinate of any pose NaN or infinite, or a position beyond `MAX_COORDINATE`;
+            one bad detection refuses the whole message, since the crowd would be seen with a pedestrian missing.
+    """
+    xyz = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
+    for i, point in enumerate(xyz):
+        for k, v in zip("xyz", point):
+            checked(f"poses[{i}].position.{k}", v, MAX_COORDINATE)
+        checked_points(f"poses[{i}].position", point[:2])
+    return np.array(xyz, dtype=np.float64).reshape(-1, 3)[:, :2]  # (N, 2)
 
 
 def point_of(msg) -> np.ndarray:
-    """(x, y) of a geometry_msgs PoseStamped, Pose, PointStamped or Point."""
+    """(x, y) of a geometry_msgs PoseStamped, Pose, PointStamped or Point.
+
+    Raises:
+        InvalidInput: x, y (or z, where there is one) NaN or infinite, or the point beyond `MAX_COORDINATE`.
+    """
+    name = ""
     if hasattr(msg, "pose"):
-        msg = msg.pose
+        msg, name = msg.pose, "pose."
     if hasattr(msg, "position"):
-        msg = msg.position
+        msg, name = msg.position, name + "position."
     elif hasattr(msg, "point"):
-        msg = msg.point
-    return np.array([msg.x, msg.y], dtype=np.float64)
+        msg, name = msg.point, name + "point."
+    if hasattr(msg, "z"):
+        checked(name + "z", msg.z, MAX_COORDINATE)
+    xy = [checked(name + k, getattr(msg, k), MAX_COORDINATE) for k in "xy"]
+    return checked_points(name.rstrip(".") or "point", xy)
 
 
 def stamp_seconds(header) -> float | None:
@@ -85,14 +191,14 @@ def walls_from_flat(values) -> np.ndarray:
     """Flat [x1, y1, x2, y2, ...] (std_msgs/Float32MultiArray data or a parameter) -> (S, 2, 2) segments.
 
     Raises:
-        ValueError: a length that is not a multiple of 4, or a non-finite value.
+        InvalidInput: a length that is not a multiple of 4, a value NaN or infinite, or an end beyond
+            `MAX_COORDINATE`.
     """
     a = np.asarray(list(values), dtype=np.float64)
     if a.size % 4:
-        raise ValueError(f"walls are segments x1 y1 x2 y2, so their length must be a multiple of 4; got {a.size}")
-    if not np.isfinite(a).all():
-        raise ValueError("wall coordinates must be finite")
-    return a.reshape(-1, 2, 2)  # (S, 2, 2)
+        raise InvalidInput(f"walls are segments x1 y1 x2 y2, so their length must be a multiple of 4; got {a.size}")
+    checked_array("walls", a, MAX_COORDINATE)  # names the flat index, as the message holds it
+    return checked_points("walls", a.reshape(-1, 2, 2))  # (S, 2, 2)
 
 
 def nearest_wall_point(p, segments) -> np.ndarray:
@@ -149,8 +255,11 @@ def goal_frame_angle(robot_xy, goal_xy) -> float:
 
 
 def clip_speed(v, v_max: float) -> np.ndarray:
-    """Scale (2,) `v` down radially so that |v| <= v_max (direction kept)."""
+    """Scale (2,) `v` down radially so that |v| <= v_max (direction kept); a NaN or infinite `v` gives zero,
+    since a non-finite command must stop the robot rather than reach it."""
     v = np.asarray(v, dtype=np.float64)
+    if not np.isfinite(v).all():
+        return np.zeros_like(v)
     n = float(np.hypot(v[0], v[1]))
     return v * (v_max / n) if n > v_max else v
 

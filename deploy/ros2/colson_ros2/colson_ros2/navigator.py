@@ -5,33 +5,43 @@ subscriptions, a timer and a publisher.
 
 Per control step (every `period` seconds, the simulator's dt of 0.25 s by default):
 
-1. Stop (zero command, with the reason) when odometry or pedestrians are missing or older than
-   `stale_timeout`, when there is no goal, or once the goal is within `goal_tolerance` (latched until a new
-   goal arrives, as an episode ends at success).
+1. Stop (zero command, with the reason) when the latest odometry, pedestrians or goal was refused (NaN,
+   infinite or beyond its bound; see `colson_ros2.conversions`), when odometry or pedestrians are missing or
+   older than `stale_timeout`, when there is no goal, or once the goal is within `goal_tolerance` (latched
+   until a new goal arrives, as an episode ends at success). A refusal lasts until a valid message of the
+   same input arrives, which resumes navigation by itself.
 2. Turn the scene into the policy frame (see `colson_ros2.conversions`) and build the observation exactly as
    the simulator does: goal and pedestrians relative to the robot, pedestrian velocities relative to the
    robot's, the nearest wall point, the companion target's position one step ago.
 3. Sample the policy (with guidance when a weight is positive), turn the velocity back into the world frame,
-   bound its speed by `v_pref` and express it in the body frame for cmd_vel.
+   bound its speed by `v_pref` and express it in the body frame for cmd_vel. A non-finite policy output
+   stops the robot (status non_finite_action): the last guard, should a finite input still overflow it.
 """
 
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from colson.guidance import GUIDED_SAMPLERS, check_samples
-from colson_ros2.conversions import (RobotState, clip_speed, estimate_velocities, goal_frame_angle,
+from colson_ros2.conversions import (MAX_SPEED, InvalidInput, RobotState, checked, checked_array,
+                                     checked_points, clip_speed, estimate_velocities, goal_frame_angle,
                                      nearest_wall_point, rotate, world_to_body)
 
 HOLONOMIC_HEADING = math.pi / 2
 """Heading feature given to the policy. The simulator's holonomic robot never turns (it keeps its initial
 heading pi/2), so a holonomic policy has only ever seen this value, whatever the real robot's yaw."""
-STATUSES = ("ok", "no_odometry", "stale_odometry", "no_pedestrians", "stale_pedestrians", "no_goal",
-            "goal_reached")
+STATUSES = ("ok", "invalid_odometry", "no_odometry", "stale_odometry", "invalid_pedestrians", "no_pedestrians",
+            "stale_pedestrians", "invalid_goal", "no_goal", "goal_reached", "non_finite_action")
+"""Every status of a `Command`, the stop conditions in the order they are checked."""
+REQUIRED_INPUTS = ("odometry", "pedestrians", "goal")
+"""Inputs without which the robot stops; a refused message of one stops it too (status invalid_<input>)."""
+OPTIONAL_INPUTS = ("walls", "companion")
+"""Inputs the robot does without; a refused message of one is dropped and the last valid value stands."""
 
 
 @dataclass
@@ -97,6 +107,12 @@ class Command(NamedTuple):
     """Body frame, left (m/s)."""
     status: str
     """One of STATUSES; anything but "ok" comes with a zero command."""
+    reason: str = ""
+    """What was wrong, where the status alone does not say: the refused field and value, or the action."""
+
+    def status_line(self) -> str:
+        """The status with its reason, e.g. ``invalid_goal: pose.position.x is nan, not a finite number``."""
+        return f"{self.status}: {self.reason}" if self.reason else self.status
 
 
 class _Crowd(NamedTuple):
@@ -179,10 +195,46 @@ class Navigator:
         self._target: np.ndarray | None = None
         self._target_t = -math.inf
         self._target_last_step: np.ndarray | None = None
+        self._refused: dict[str, str] = {}  # required input -> why its latest message was refused
+
+    def refuse(self, source: str, reason: str) -> None:
+        """Record that the latest message of `source` was refused (its conversion raised `InvalidInput`, say).
+
+        A required input stops the robot with status invalid_<source> until a valid message of it arrives;
+        the last valid value of an optional input stands, so nothing is recorded for one.
+
+        Args:
+            source: one of REQUIRED_INPUTS or OPTIONAL_INPUTS.
+            reason: what was wrong, reported as the command's `reason`.
+        """
+        if source not in REQUIRED_INPUTS + OPTIONAL_INPUTS:
+            raise ValueError(f"source must be one of {', '.join(REQUIRED_INPUTS + OPTIONAL_INPUTS)}; got {source!r}")
+        if source in REQUIRED_INPUTS:
+            self._refused[source] = reason
+
+    @contextmanager
+    def _checking(self, source: str):
+        """Refuse `source` on an `InvalidInput` raised inside (and re-raise it); clear its refusal otherwise."""
+        try:
+            yield
+        except InvalidInput as exc:
+            self.refuse(source, str(exc))
+            raise
+        self._refused.pop(source, None)
 
     def update_robot(self, state: RobotState, now: float) -> None:
-        """Latest odometry, received at `now` (s)."""
-        self._state, self._state_t = state, now
+        """Latest odometry, received at `now` (s).
+
+        Raises:
+            InvalidInput: a non-finite value, a position farther than MAX_COORDINATE from the origin or a velocity
+                component beyond MAX_SPEED (see `colson_ros2.conversions`); the robot stops (invalid_odometry)
+                until valid odometry arrives.
+        """
+        with self._checking("odometry"):
+            px, py = checked_points("robot position", (state.px, state.py))
+            vx, vy = checked_array("robot velocity", (state.vx, state.vy), MAX_SPEED, "m/s")
+            yaw = checked("robot yaw", state.yaw, unit="rad")
+        self._state, self._state_t = RobotState(float(px), float(py), float(vx), float(vy), yaw), now
 
     def update_pedestrians(self, positions, now: float, stamp: float | None = None) -> None:
         """Latest detections (N, 2), world frame; velocities come from the previous message.
@@ -191,8 +243,14 @@ class Navigator:
             positions: (N, 2).
             now: receipt time (s), for staleness.
             stamp: the message's own time (s) if set; differences of stamps are truer than of receipt times.
+
+        Raises:
+            InvalidInput: a coordinate NaN or infinite, or a position farther than MAX_COORDINATE from the origin;
+                the robot stops (invalid_pedestrians) until a valid message arrives, whose velocities are then
+                differenced against the last valid one.
         """
-        positions = np.array(positions, dtype=np.float64).reshape(-1, 2)  # a copy: callers may reuse buffers
+        with self._checking("pedestrians"):
+            positions = checked_points("pedestrians", np.reshape(positions, (-1, 2)))  # a copy
         clock = now if stamp is None else stamp
         if self._ped_clock is not None:
             dt = clock - self._ped_clock
@@ -205,43 +263,64 @@ class Navigator:
         self._peds, self._ped_t, self._ped_clock = positions, now, clock
 
     def set_goal(self, goal) -> None:
-        """A goal (2,), world frame; the same goal again changes nothing (publishers may repeat it)."""
-        goal = np.array(goal, dtype=np.float64).reshape(2)
+        """A goal (2,), world frame; the same goal again changes nothing (publishers may repeat it) but ends a
+        refusal.
+
+        Raises:
+            InvalidInput: a coordinate NaN or infinite, or a goal farther than MAX_COORDINATE from the origin; the
+                robot stops (invalid_goal) until a valid goal arrives, rather than drive on to the goal this one
+                was meant to replace.
+        """
+        with self._checking("goal"):
+            goal = checked_points("goal", np.reshape(goal, 2))
         if self._goal is not None and np.allclose(goal, self._goal, rtol=0, atol=1e-6):
             return
         self._goal, self._angle, self._reached = goal, None, False
 
     def set_walls(self, segments) -> None:
-        """Static wall segments (S, 2, 2), world frame."""
-        self._walls = np.array(segments, dtype=np.float64).reshape(-1, 2, 2)
+        """Static wall segments (S, 2, 2), world frame.
+
+        Raises:
+            InvalidInput: a coordinate NaN or infinite, or an end farther than MAX_COORDINATE from the origin;
+                the previous walls stand.
+        """
+        self._walls = checked_points("walls", np.reshape(segments, (-1, 2, 2)))
 
     def update_companion(self, position, now: float) -> None:
-        """Latest position (2,) of the pedestrian to accompany, world frame."""
-        self._target, self._target_t = np.array(position, dtype=np.float64).reshape(2), now
+        """Latest position (2,) of the pedestrian to accompany, world frame.
+
+        Raises:
+            InvalidInput: a coordinate NaN or infinite, or a point farther than MAX_COORDINATE from the origin;
+                the previous target stands until it is stale, as when the target is lost.
+        """
+        self._target, self._target_t = checked_points("companion target", np.reshape(position, 2)), now
 
     def status(self, now: float) -> str:
         """Why the robot would stop now ("ok" when it would not)."""
-        if self._state is None:
-            return "no_odometry"
-        if now - self._state_t > self.cfg.stale_timeout:
-            return "stale_odometry"
-        if self._ped_clock is None:
-            return "no_pedestrians"
-        if now - self._ped_t > self.cfg.stale_timeout:
-            return "stale_pedestrians"
-        if self._goal is None:
-            return "no_goal"
+        return self._check(now).status
+
+    def _check(self, now: float) -> Command:
+        """The first stop condition, in the order of STATUSES, that holds now, as a zero command ("ok": none)."""
+        refused, timeout = self._refused, self.cfg.stale_timeout
+        conditions = (("invalid_odometry", "odometry" in refused), ("no_odometry", self._state is None),
+                      ("stale_odometry", now - self._state_t > timeout),
+                      ("invalid_pedestrians", "pedestrians" in refused), ("no_pedestrians", self._ped_clock is None),
+                      ("stale_pedestrians", now - self._ped_t > timeout),
+                      ("invalid_goal", "goal" in refused), ("no_goal", self._goal is None))
+        for status, holds in conditions:
+            if holds:
+                return Command(0.0, 0.0, status, refused.get(status.removeprefix("invalid_"), ""))
         if self._reached or math.dist((self._state.px, self._state.py), self._goal) <= self.cfg.goal_tolerance:
             self._reached = True
-            return "goal_reached"
-        return "ok"
+            return Command(0.0, 0.0, "goal_reached")
+        return Command(0.0, 0.0, "ok")
 
     def step(self, now: float) -> Command:
-        """One control step at time `now` (s)."""
-        status = self.status(now)
+        """One control step at time `now` (s); its command is always finite."""
+        stop = self._check(now)
         target_prev = self._companion_prev(now)
-        if status != "ok":
-            return Command(0.0, 0.0, status)
+        if stop.status != "ok":
+            return stop
         s = self._state
         p = np.array([s.px, s.py])
         if self._angle is None:  # fixed per goal, like an episode's frame
@@ -249,6 +328,8 @@ class Navigator:
         obs = policy_observation(s, self._goal, self._peds, self._ped_vel, nearest_wall_point(p, self._walls),
                                  target_prev, self._angle)
         v_policy = np.asarray(self.robot.act(obs, None, self._crowd, [self._rng]), dtype=np.float64)[0]  # (2,)
+        if not np.isfinite(v_policy).all():  # the inputs were checked, so this is the policy's own overflow
+            return Command(0.0, 0.0, "non_finite_action", f"the policy returned {v_policy.tolist()}")
         v_world = clip_speed(rotate(v_policy, -self._angle), self.cfg.v_pref)
         vx, vy = world_to_body(v_world, s.yaw)
         return Command(float(vx), float(vy), "ok")

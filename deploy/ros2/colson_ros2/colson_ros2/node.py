@@ -9,7 +9,10 @@ Subscribes (all in the world frame `world_frame`, except the odometry's twist, w
 - `companion_target` (geometry_msgs/PointStamped, optional): the pedestrian to walk with.
 
 Publishes `cmd_vel` (geometry_msgs/Twist, body frame: linear.x forward, linear.y left, angular 0) every
-`period` seconds; a zero twist whenever `Navigator.status` is not "ok". See the package README.
+`period` seconds, a zero twist whenever the step's status is not "ok", and `~/status` (std_msgs/String,
+latched) on every change of the status line, e.g. ``invalid_odometry: pose.pose.position.x is nan, not a
+finite number``. A message with a NaN, infinite or absurd value is refused (see `colson_ros2.conversions`):
+refused odometry, pedestrians or goal stop the robot until valid ones arrive. See the package README.
 """
 
 from __future__ import annotations
@@ -24,15 +27,20 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
-from std_msgs.msg import Float32MultiArray
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
+from std_msgs.msg import Float32MultiArray, String
 
-from colson_ros2.conversions import (fill_twist, odometry_to_state, point_of, pose_array_to_positions,
-                                     stamp_seconds, walls_from_flat)
-from colson_ros2.navigator import Navigator, NavigatorConfig
+from colson_ros2.conversions import (InvalidInput, fill_twist, odometry_to_state, point_of,
+                                     pose_array_to_positions, stamp_seconds, walls_from_flat)
+from colson_ros2.navigator import Command, Navigator, NavigatorConfig
 
 TOPICS = {"odom_topic": "odom", "pedestrians_topic": "pedestrians", "goal_topic": "goal_pose",
-          "walls_topic": "walls", "companion_topic": "companion_target", "cmd_vel_topic": "cmd_vel"}
+          "walls_topic": "walls", "companion_topic": "companion_target", "cmd_vel_topic": "cmd_vel",
+          "status_topic": "~/status"}
+STATUS_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Reliable and latched: a monitor that subscribes late still gets the current status."""
+STEP_FAILED = "step_failed"
+"""Status of a control step that raised (the exception is its reason); the robot stops as for any other."""
 
 
 class ColsonNavigator(Node):
@@ -60,6 +68,7 @@ class ColsonNavigator(Node):
         self._status = None
 
         self.cmd_pub = self.create_publisher(Twist, topics["cmd_vel_topic"], 10)
+        self.status_pub = self.create_publisher(String, topics["status_topic"], STATUS_QOS)
         # Sensor QoS (best effort) also accepts reliable publishers; goals and walls stay reliable.
         self.create_subscription(Odometry, topics["odom_topic"], self._on_odom, qos_profile_sensor_data)
         self.create_subscription(PoseArray, topics["pedestrians_topic"], self._on_pedestrians,
@@ -83,38 +92,51 @@ class ColsonNavigator(Node):
             return False
         return True
 
+    def _receive(self, source: str, update, convert, msg, *args) -> None:
+        """`update(convert(msg), *args)`. A message that either refuses (`InvalidInput`) is logged and reported
+        to the navigator, which stops the robot for refused odometry, pedestrians or goal until a valid one
+        arrives, and keeps the last valid walls or companion target."""
+        try:
+            update(convert(msg), *args)
+        except InvalidInput as exc:
+            self.get_logger().warning(f"refusing {source}: {exc}", throttle_duration_sec=1.0)
+            self.nav.refuse(source, str(exc))
+
     def _on_odom(self, msg: Odometry) -> None:
         if self._in_world(msg.header, "odometry"):
-            self.nav.update_robot(odometry_to_state(msg), self._now())
+            self._receive("odometry", self.nav.update_robot, odometry_to_state, msg, self._now())
 
     def _on_pedestrians(self, msg: PoseArray) -> None:
         if self._in_world(msg.header, "pedestrians"):
-            self.nav.update_pedestrians(pose_array_to_positions(msg), self._now(), stamp_seconds(msg.header))
+            self._receive("pedestrians", self.nav.update_pedestrians, pose_array_to_positions, msg, self._now(),
+                          stamp_seconds(msg.header))
 
     def _on_goal(self, msg: PoseStamped) -> None:
         if self._in_world(msg.header, "goal"):
-            self.nav.set_goal(point_of(msg))
+            self._receive("goal", self.nav.set_goal, point_of, msg)
 
     def _on_walls(self, msg: Float32MultiArray) -> None:
-        try:
-            self.nav.set_walls(walls_from_flat(msg.data))
-        except ValueError as exc:
-            self.get_logger().error(f"ignoring walls: {exc}")
+        self._receive("walls", self.nav.set_walls, walls_from_flat, msg.data)
 
     def _on_companion(self, msg: PointStamped) -> None:
         if self._in_world(msg.header, "companion target"):
-            self.nav.update_companion(point_of(msg), self._now())
+            self._receive("companion", self.nav.update_companion, point_of, msg, self._now())
 
     def _on_timer(self) -> None:
         try:
             cmd = self.nav.step(self._now())
         except Exception as exc:  # a failing policy must stop the robot, not leave the last command standing
-            self.get_logger().error(f"policy step failed: {exc!r}", throttle_duration_sec=5.0)
-            self.stop()
-            return
-        if cmd.status != self._status:
-            self.get_logger().info(f"status: {cmd.status}")
-            self._status = cmd.status
+            cmd = Command(0.0, 0.0, STEP_FAILED, repr(exc))
+        line = cmd.status_line()
+        if line != self._status:
+            if cmd.status == STEP_FAILED:
+                self.get_logger().error(f"status: {line}")
+            elif cmd.reason:  # a refused input or a non-finite action
+                self.get_logger().warning(f"status: {line}")
+            else:
+                self.get_logger().info(f"status: {line}")
+            self.status_pub.publish(String(data=line))
+            self._status = line
         self.cmd_pub.publish(fill_twist(Twist(), cmd.vx, cmd.vy))
 
     def stop(self) -> None:

@@ -22,3 +22,4 @@ colson_navigator:
     walls_topic: walls
     companion_topic: companion_target
     cmd_vel_topic: cmd_vel
+    status_topic: "~/status"   # std_msgs/String, latched: "ok" or why the robot stands (see the README)
