@@ -1,4 +1,6 @@
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
 from colson.nets.gnn import GNNConfig
 from colson.policy import DiffusionPolicy, load_policy
+from colson.pretrained import PRETRAINED_DIR, SHIPPED
 from colson.sim.state import Observation
 from colson.training import save_policy
 
@@ -88,3 +91,89 @@ def test_version_and_torn_files_are_detected(tmp_path):
 def test_unknown_policy_names_list_the_shipped_ones():
     with pytest.raises(FileNotFoundError, match="qsm-a, qsm"):
         load_policy("sac")
+
+
+def test_checkpoints_from_before_the_manifest_load_as_before():
+    """The shipped policies and the result candidates have no sha256 manifest; their size check still holds."""
+    paths = [PRETRAINED_DIR / f"{name}.safetensors" for name in SHIPPED]
+    paths += sorted((Path(__file__).parents[1] / "docs" / "results" / "candidates").glob("*/best.safetensors"))
+    for path in paths:
+        meta = ckpt.read_meta(path)
+        assert "sha256" not in meta and meta["kind"] == "policy"
+        state, _, _ = ckpt.load(path)
+        assert "actor" in state
+    assert load_policy("qsm-a").act_one((0, -4, 0, 0, 0, 4, np.pi / 2), [[1, 0, 0, 0]])
+
+
+def _interrupted_save(tmp_path, monkeypatch, renames: int):
+    """x.safetensors saved as v1, then a save of v2 stopped (as by a kill) after `renames` of its renames."""
+    path = tmp_path / "x.safetensors"
+    ckpt.save(path, {"w": torch.full((3,), 1.0)}, {"v": 1}, replay={"a": np.full(4, 1)})
+    real_replace, count = os.replace, [0]
+
+    def replace(src, dst):
+        real_replace(src, dst)
+        count[0] += 1
+        if count[0] == renames:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        ckpt.save(path, {"w": torch.full((3,), 2.0)}, {"v": 2}, replay={"a": np.full(4, 2)})
+    monkeypatch.setattr(os, "replace", real_replace)
+    return path
+
+
+@pytest.mark.parametrize("renames", range(1, 6))
+def test_an_interrupted_save_leaves_the_old_set_or_the_new_one_never_a_mix(tmp_path, monkeypatch, renames):
+    # renames: staged replay, staged tensors, staged sidecar (the commit point), replay, tensors (then the sidecar)
+    path = _interrupted_save(tmp_path, monkeypatch, renames)
+    version = 2 if renames >= 3 else 1
+    for _ in range(2):  # a reader (which cleans nothing up), then after the writer's `recover`
+        state, meta, replay = ckpt.load(path, with_replay=True)
+        assert meta["v"] == version and float(state["w"][0]) == version and int(replay["a"][0]) == version
+        ckpt.recover(path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json", "x.replay.npz", "x.safetensors"]
+
+
+def test_recover_removes_orphan_temp_files_and_a_mixed_set_names_the_file(tmp_path):
+    path = ckpt.save(tmp_path / "x.safetensors", {"w": torch.ones(3)}, {}, replay={"a": np.ones(2)})
+    for orphan in (".x.safetensors.ab12cd_9.tmp", "..x.json.staged.zz00aa11.tmp", ".x.replay.npz.staged"):
+        (tmp_path / orphan).write_bytes(b"partial")
+    (tmp_path / "keep.tmp").write_bytes(b"not ours")
+    ckpt.recover(path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.tmp", "x.json", "x.replay.npz", "x.safetensors"]
+    np.savez(tmp_path / "x.replay.npz", a=np.zeros(2))  # same size, other content: a mixed set
+    with pytest.raises(ckpt.CheckpointError, match=r"replay buffer .*x\.replay\.npz does not match its sidecar "
+                                                   r".*x\.json \(torn or mixed write\)"):
+        ckpt.load(path, with_replay=True)
+
+
+def test_non_finite_weights_are_refused_naming_the_file_and_the_tensor(tmp_path):
+    algo = QSM(CFG.qsm, ObsSpec(), seed=0)
+    with torch.no_grad():
+        dict(algo.eval_actor.named_parameters())["eps_net.in_x.weight"][0, 1] = float("nan")
+    path = save_policy(tmp_path / "p.safetensors", algo, CFG, {})
+    with pytest.raises(ckpt.CheckpointError, match=r"actor weights in .*p\.safetensors are not finite: tensor "
+                                                   r"'eps_net\.in_x\.weight' holds 1 NaN or inf value"):
+        load_policy(path)
+
+
+def test_malformed_sidecars_and_replay_files_give_one_clear_line(tmp_path):
+    path = ckpt.save(tmp_path / "x.safetensors", {"w": torch.ones(3)}, {}, replay={"a": np.ones(2)})
+    side = json.loads((tmp_path / "x.json").read_text())
+    (tmp_path / "x.json").write_text(json.dumps([side]))
+    with pytest.raises(ckpt.CheckpointError, match=r"x\.json holds a JSON list, not an object") as e:
+        ckpt.load(path)
+    assert "\n" not in str(e.value)
+    (tmp_path / "x.json").write_text(json.dumps({**side, "state": "weights"}))
+    with pytest.raises(ckpt.CheckpointError, match=r"x\.safetensors is not a readable colson checkpoint: the "
+                                                   r"sidecar's 'state' is a str") as e:
+        load_policy(path)
+    assert "\n" not in str(e.value)
+    del side["sha256"]  # as a sidecar written before the manifest, which cannot tell the replay file is wrong
+    (tmp_path / "x.json").write_text(json.dumps(side))
+    (tmp_path / "x.replay.npz").write_text("a text file\n")
+    with pytest.raises(ckpt.CheckpointError, match=r"x\.replay\.npz is not a NumPy \.npz archive") as e:
+        ckpt.load(path, with_replay=True)
+    assert "pickle" not in str(e.value)

@@ -2,6 +2,7 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -98,22 +99,39 @@ def _wait_for_checkpoint(proc, run: Path, timeout=60.0):
     raise AssertionError("no checkpoint appeared")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
-def test_resume_after_a_kill_continues_the_same_run(reference_run, tmp_path, sig):
+def test_resume_after_sigterm_continues_the_same_run(reference_run, tmp_path):
+    """SIGTERM checkpoints and returns; tests/test_resume_kill.py kills with SIGKILL at any moment."""
     proc = _start(tmp_path)
     run = tmp_path / "run"
     _wait_for_checkpoint(proc, run)
-    proc.send_signal(sig)
+    proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=60)
     meta = json.loads((run / "last.json").read_text())
     assert meta["loop"]["episodes"] < TINY.num_episodes, "the run finished before it could be interrupted"
-    if sig == signal.SIGTERM:
-        assert proc.returncode == 0  # checkpointed and returned
+    assert proc.returncode == 0  # checkpointed and returned
     training.train(training.load_run_config(run), run, resume=True, progress=False)
     _assert_same_final_state(reference_run[0], run)
     rows = _rows(run / "progress.csv")
     episodes = [int(r["episodes"]) for r in rows]
     assert episodes == sorted(set(episodes))  # rows after the checkpoint were replaced, not duplicated
+
+
+def test_resume_refuses_a_config_changed_since_the_checkpoint(reference_run, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("config.yaml", "last.safetensors", "last.json", "last.replay.npz"):
+        shutil.copy(reference_run[0] / name, run / name)
+    edited = dataclasses.replace(TINY, num_envs=8, qsm=dataclasses.replace(TINY.qsm, actor_lr=1e-3))
+    (run / "config.yaml").write_text(to_yaml(edited))
+    with pytest.raises(ValueError, match=r"config.yaml differs from the config last.safetensors was trained with: "
+                                         r"num_envs: checkpoint 4, config.yaml 8; qsm.actor_lr: checkpoint 0.0003, "
+                                         r"config.yaml 0.001\. Only num_episodes may change"):
+        training.train(training.load_run_config(run), run, resume=True, progress=False)
+    (run / "config.yaml").write_text(to_yaml(dataclasses.replace(TINY, num_episodes=30)))
+    with pytest.raises(ValueError, match=r"num_episodes: checkpoint 40, config.yaml 30 \(the budget may only grow\)"):
+        training.train(training.load_run_config(run), run, resume=True, progress=False)
+    assert sorted(p.name for p in run.iterdir()) == [".lock", "config.yaml", "last.json", "last.replay.npz",
+                                                     "last.safetensors"]  # refused before writing anything
 
 
 def test_without_timeout_bootstrap_time_limit_ends_are_stored_as_terminal(reference_run, tmp_path):

@@ -8,12 +8,14 @@ import fcntl
 import io
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write to a temporary file in the target's folder, fsync, then rename over the target."""
+    """Write to a temporary file in the target's folder (`.NAME.XXXXXXXX.tmp`, see `remove_temp_files`), fsync,
+    then rename over the target and fsync the folder, so that the rename outlives a power cut too."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -27,7 +29,38 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    fsync_dir(path.parent)
     return path
+
+
+def fsync_dir(folder: str | os.PathLike) -> None:
+    """Make the renames in `folder` durable (where its filesystem can sync a folder)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    except OSError:  # e.g. EINVAL on filesystems without folder fsync; the renames themselves stand
+        pass
+    finally:
+        os.close(fd)
+
+
+def remove_temp_files(folder: str | os.PathLike, names) -> list[Path]:
+    """Delete the temp files that `atomic_write_bytes` left for these file names when a kill stopped it before
+    its rename. Only the folder's writer (the holder of its `folder_lock`) may call it.
+
+    Returns:
+        The deleted paths.
+    """
+    folder = Path(folder)
+    # mkstemp's random part is 8 characters of [a-z0-9_], never a dot
+    pattern = re.compile("(?:" + "|".join(rf"\.{re.escape(n)}\.[a-z0-9_]+\.tmp" for n in names) + ")")
+    removed = []
+    if folder.is_dir():
+        for f in folder.iterdir():
+            if pattern.fullmatch(f.name) and f.is_file():
+                f.unlink(missing_ok=True)
+                removed.append(f)
+    return removed
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -17,7 +17,11 @@ success and collision, timeouts bootstrap (unless `bootstrap_timeouts` is off: t
 Exact resume: a checkpoint holds the learner (networks, optimiser moments, torch generator, alpha), the
 minibatch generator, the loop counters, the replay buffer and the environment (its `CrowdState` arrays and case
 counter; the simulator has no other hidden state). Resuming from any checkpoint, periodic or written on
-SIGINT/SIGTERM, continues the exact trajectory of the uninterrupted run given the same thread count.
+SIGINT/SIGTERM, continues the exact trajectory of the uninterrupted run given the same thread count, and so does
+resuming after a kill at any moment: checkpoint sets are committed atomically (`colson.checkpoint`), each start
+finishes or drops an interrupted one and removes orphan temp files, the logs are cut back to the checkpoint, and
+a run killed before its first checkpoint starts over. A resume refuses a config.yaml that differs from the
+checkpoint's recorded config in anything but a raised `num_episodes`.
 Validation uses its own environment and generator, so it never perturbs training.
 
 Model selection uses only the val split (cases 0..val_episodes-1 of colson.sim.state's val range, disjoint from
@@ -28,6 +32,7 @@ then shorter time). The test split is never touched here.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import signal
 import sys
@@ -51,8 +56,8 @@ from colson.algos.dipo import DIPO
 from colson.algos.qsm import QSM
 from colson.algos.qvpo import QVPO
 from colson.algos.qvwr import QVWR
-from colson.config import TrainConfig, from_yaml, to_dict, to_yaml
-from colson.io import atomic_write_text, folder_lock
+from colson.config import ConfigError, TrainConfig, from_dict, from_yaml, to_dict, to_yaml
+from colson.io import atomic_write_text, folder_lock, remove_temp_files
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
 
@@ -201,16 +206,47 @@ def _save_training(path: Path, algo: Learner, cfg: TrainConfig, loop: LoopState,
 
 
 def _trim_csv(path: Path, max_episodes: int) -> None:
-    """Drop rows written after the checkpoint a run resumes from."""
+    """Drop rows written after the checkpoint a run resumes from (and a row a kill cut short), atomically: a kill
+    while trimming loses no row."""
     if not path.is_file():
         return
-    with path.open() as f:
+    with path.open(newline="") as f:
         rows = list(csv.reader(f))
     if not rows:
         return
-    keep = [rows[0]] + [r for r in rows[1:] if r and int(float(r[0])) <= max_episodes]
-    with path.open("w", newline="") as f:
-        csv.writer(f).writerows(keep)
+    keep = [rows[0]] + [r for r in rows[1:] if len(r) == len(rows[0]) and int(float(r[0])) <= max_episodes]
+    buf = io.StringIO()
+    csv.writer(buf).writerows(keep)
+    atomic_write_text(path, buf.getvalue())
+
+
+def _config_changes(recorded: dict, now: dict, prefix: str = "") -> list[str]:
+    """'key: checkpoint A, config.yaml B' for every leaf that differs, by dotted key."""
+    changes = []
+    for key in recorded.keys() | now.keys():
+        a, b = recorded.get(key), now.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            changes += _config_changes(a, b, f"{prefix}{key}.")
+        elif a != b:
+            changes.append(f"{prefix}{key}: checkpoint {a!r}, config.yaml {b!r}")
+    return sorted(changes)
+
+
+def _check_resume_config(cfg: TrainConfig, recorded: dict, source: Path) -> None:
+    """Refuse to resume with a config other than the one the checkpoint was trained with; only the episode budget
+    may grow (`extend_run`, `--episodes`)."""
+    try:  # through the dataclass, so that fields added since the checkpoint take their defaults on both sides
+        saved = from_dict(recorded, TrainConfig)
+    except ConfigError as e:
+        raise ckpt.CheckpointError(f"{source}: its recorded config is not one this colson reads ({e})") from None
+    changes = _config_changes(to_dict(replace(saved, num_episodes=cfg.num_episodes)), to_dict(cfg))
+    if cfg.num_episodes < saved.num_episodes:
+        changes.append(f"num_episodes: checkpoint {saved.num_episodes}, config.yaml {cfg.num_episodes} "
+                       f"(the budget may only grow)")
+    if changes:
+        raise ValueError(f"{source.parent / 'config.yaml'} differs from the config {source.name} was trained "
+                         f"with: {'; '.join(changes)}. Only num_episodes may change on resume (raise it with "
+                         f"--episodes); restore the other values, or start a new run")
 
 
 class _CsvLog:
@@ -327,7 +363,7 @@ def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress:
         cfg: the run's configuration (written to out_dir/config.yaml; on resume it must equal that file).
         out_dir: run folder: config.yaml, last.safetensors (+ .json, .replay.npz), best.safetensors (+ .json),
             progress.csv, val.csv, tb/ (TensorBoard).
-        resume: continue from out_dir/last.safetensors.
+        resume: continue from out_dir/last.safetensors (a run killed before its first checkpoint starts over).
         progress: show a tqdm bar (episodes/s, recent success rate, alpha).
         extend_to: with resume, first raise the run's episode budget to this (`extend_run`).
 
@@ -347,16 +383,21 @@ def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress:
 
 def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
     last_path, best_path = out / "last.safetensors", out / "best.safetensors"
+    for path in (last_path, best_path):  # a checkpoint write that a kill interrupted: finish or drop it
+        ckpt.recover(path)
+    remove_temp_files(out, ("config.yaml", "progress.csv", "val.csv"))
     if resume:
         saved_cfg = load_run_config(out)
         if saved_cfg != cfg:
             raise ValueError(f"resume config differs from {out / 'config.yaml'}; resume with that config")
         if not last_path.is_file():
-            raise FileNotFoundError(f"nothing to resume: {last_path} not found")
+            print(f"{out} holds no checkpoint yet (stopped before the first one): starting the run over",
+                  file=sys.stderr)
+            resume = False
     else:
         if last_path.exists() or best_path.exists():
             raise FileExistsError(f"{out} already holds a run; resume it or choose another folder")
-        (out / "config.yaml").write_text(to_yaml(cfg))
+        atomic_write_text(out / "config.yaml", to_yaml(cfg))
     torch.set_num_threads(cfg.torch_threads)
 
     spec = ObsSpec.from_sim(cfg.sim)
@@ -370,9 +411,11 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
 
     if resume:
         state, meta, replay_arrays = ckpt.load(last_path, with_replay=True)
+        _check_resume_config(cfg, meta.get("config", {}), last_path)
         for name in algo.STATE:
             if isinstance(getattr(algo, name), torch.nn.Module):
                 ckpt.check_shapes(getattr(algo, name), state["algo"][name], name, last_path)
+                ckpt.check_finite(state["algo"][name], name, last_path)
         algo.load_state_dict(state["algo"])
         replay.load_state_arrays(replay_arrays)
         rng.bit_generator.state = meta["numpy_rng"]
@@ -380,14 +423,14 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
             setattr(loop, k, v)
         recent.extend(meta["recent_outcomes"])
         obs, episode_ids = restore_env(env, state["env"])
-        for name in ("progress.csv", "val.csv"):
-            _trim_csv(out / name, loop.episodes)
     else:
         obs = env.reset()
         episode_ids = np.arange(cfg.num_envs, dtype=np.int64)
         loop.next_episode_id = cfg.num_envs
         obs = _prefill(env, obs, replay, cfg, episode_ids, loop, algo)
         _warm_start_critic(algo, replay, cfg, rng)
+    for name in ("progress.csv", "val.csv"):  # rows after the checkpoint (all rows when starting over)
+        _trim_csv(out / name, loop.episodes)
     algo.set_progress(loop.episodes)
 
     log = _CsvLog(out / "progress.csv", CSV_FIELDS)
