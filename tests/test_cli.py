@@ -175,3 +175,62 @@ def test_guidance_samples_option_of_eval_and_render(tmp_path):
         assert "--guidance-samples (guidance_samples) must be an integer >= 1; got 0" in res.output
     res = CliRunner().invoke(main, ["eval", "--episodes", "2", "--guidance-samples", "4"])
     assert res.exit_code != 0 and "--guidance-samples (guidance_samples) ranks guided chains" in res.output
+
+
+def test_unwritable_outputs_are_refused_before_any_work(tmp_path):
+    long = "x" * 250 + ".json"
+    for args, expected in (
+            (["eval", "--policy", "orca", "--episodes", "1", "--json", "/proc/x.json"],
+             ("--json /proc/x.json: cannot write in /proc",)),
+            (["eval", "--policy", "orca", "--episodes", "1", "--json", ""], ("--json must name a file",)),
+            (["eval", "--policy", "orca", "--episodes", "1", "--csv", str(tmp_path / long)],
+             ("--csv: a file or folder name may have at most 241 bytes", "has 255")),
+            (["render", "--policy", "orca", "--out", "/proc/x.png"], ("--out /proc/x.png: cannot write in /proc",)),
+            (["render", "--policy", "orca", "--out", str(tmp_path / ("y" * 300) / "x.png")],
+             ("at most 255 bytes", "has 300")),
+            (["run", "--episodes", "1", "--out", "/proc/x"], ("--out /proc/x: cannot write in /proc",)),
+            (["run", "--episodes", "1", "--out", ""], ("--out must name a folder",)),
+            (["report", str(tmp_path), "--out", "/proc/r"], ("--out /proc/r: cannot write in /proc",)),
+            (["train", "--out", "/proc/run", "--episodes", "1"], ("--out /proc/run: cannot write in /proc",))):
+        r = _refused(args, *expected)
+        assert "success_rate" not in r.output and len(r.output.strip().splitlines()) == 1, r.output
+    assert list(tmp_path.iterdir()) == []  # and nothing was left behind, probe files included
+
+
+def test_eval_prints_the_table_before_writing_and_a_failed_write_names_the_file(tmp_path, monkeypatch):
+    import errno
+
+    from colson import api
+
+    def full_disk(path, obj):
+        raise OSError(errno.ENOSPC, "No space left on device", str(Path(path).parent / ".r.json.abc123.tmp"))
+
+    monkeypatch.setattr(api, "atomic_write_json", full_disk)
+    out = tmp_path / "r.json"
+    r = _refused(["eval", "--policy", "orca", "--episodes", "1", "--json", str(out), "--no-progress"],
+                 f"Error: {out}: No space left on device")
+    assert "success_rate" in r.output and r.output.index("success_rate") < r.output.index("Error")
+    assert ".tmp" not in r.output
+
+
+def test_misleading_messages_name_the_option_the_user_gave(tmp_path):
+    png = str(tmp_path / "x.png")
+    _refused(["eval", "--policy", "orca", "--scenario", "corridor", "--corridor-width", "0.5"],
+             "--corridor-width (corridor_width) must be more than 0.6 m (2 * robot_radius) in the corridor scenario: "
+             "the corridor is too narrow for the robot; got 0.5")
+    _refused(["eval", "--policy", "orca", "--seed", "-1", "--episodes", "1"],
+             "--seed (seed) must be an integer in 0..4294967295; got -1")
+    _refused(["render", "--policy", "orca", "--seed", "-1", "--out", png], "--seed (seed) must be an integer in")
+    _refused(["train", "--seed", "-1", "--out", str(tmp_path / "run")],
+             "--seed (seed) must be an integer in 0..4294967295; got -1")
+    _refused(["eval", "--policy", "orca", "--train-seed", "-2", "--episodes", "1"], "--train-seed (train_seed)")
+    _refused(["render", "--policy", "orca", "--case", "500", "--out", png],
+             "--case (case) must be an integer from 0 to 499")
+    _refused(["eval", "--policy", "", "--episodes", "1"], "--policy (policy) must be a non-empty string")
+    for scenario in ("circle_crossing", "square_crossing", "companion"):
+        for option in ("--corridor-width", "--corridor-offset"):
+            _refused(["eval", "--policy", "orca", "--scenario", scenario, option, "1.0", "--episodes", "1"],
+                     f"{option} applies only to the scenarios with a corridor (corridor, corridor_companion); "
+                     f"got --scenario {scenario}")
+    _refused(["render", "--policy", "orca", "--corridor-offset", "0", "--out", png], "applies only")
+    assert list(tmp_path.iterdir()) == []

@@ -66,3 +66,43 @@ def test_presets_and_overrides():
     assert preset("qsm-a").qsm.alpha_start == 1.0
     short = with_overrides(preset("qsm-a"), seed=3, episodes=500)
     assert short.seed == 3 and short.num_episodes == 500 and short.qsm.alpha_anneal_episodes == 500
+
+
+@pytest.mark.parametrize("text,match", [
+    ("sim:\n  gamma: 5\n", r"sim\.gamma must be in \(0, 1\] \(a discount\); got 5"),
+    ("replay_capacity: 1\nqsm:\n  batch_size: 32\n",
+     r"replay_capacity must be >= qsm\.batch_size \(32, the learners' minibatch size\); got 1"),
+    ("sim:\n  success_reward: nan\n", r"sim\.success_reward must be a finite number; got nan"),
+    ("sim:\n  collision_penalty: .inf\n", r"sim\.collision_penalty must be a finite number; got inf"),
+    ("sim:\n  robot_radius: 100\n", r"sim\.robot_radius must be less than circle_radius = 4 m in the circle_crossing "
+                                    r"scenario"),
+    ("sim:\n  scenario: square_crossing\n  human_radius: 10\n", r"sim\.human_radius must be less than square_width / 2 "
+                                                               r"= 10 m"),
+    ("sim:\n  scenario: corridor\n  corridor_width: 0.5\n",
+     r"sim\.corridor_width must be more than 0\.6 m \(2 \* robot_radius\) in the corridor scenario: the corridor is "
+     r"too narrow for the robot; got 0\.5"),
+    ("sim:\n  scenario: corridor\n  human_radius: 0.7\n", r"sim\.human_radius must be less than 0\.5 m in the "
+                                                         r"corridor"),
+    ("sim:\n  time_limit: 1.0e9\n", r"sim\.time_limit must be at most 100000 steps"),
+    ("sim:\n  circle_radius: 1.0e30\n", r"sim\.circle_radius must be at most 1000"),
+    ("sim:\n  robot_v_pref: 1.0e6\n", r"sim\.robot_v_pref must be at most 100"),
+    ("seed: -1\n", r"seed must be an integer in 0\.\.4294967295; got -1"),
+    ("sim:\n  orca:\n    max_neighbors: 0\n", r"sim\.orca\.max_neighbors must be an integer >= 1"),
+])
+def test_silently_accepted_values_are_errors_naming_the_field(text, match):
+    with pytest.raises(ConfigError, match=match):
+        from_yaml(text, TrainConfig)
+
+
+def test_every_scenario_default_is_valid_and_the_limits_are_inclusive():
+    from colson.sim.state import SCENARIOS
+
+    for scenario in SCENARIOS:
+        SimParams.for_scenario(scenario)
+    SimParams(gamma=1.0, success_reward=-3.0, collision_penalty=0.0, robot_radius=3.9)
+    SimParams.for_scenario("corridor", corridor_width=0.7, corridor_offset=0.0)  # 0.05 m either side
+    TrainConfig(replay_capacity=256, seed=2**32 - 1)
+    with pytest.raises(ValueError, match="discomfort_dt_factor must be true or false"):
+        SimParams(discomfort_dt_factor=1)
+    with pytest.raises(ValueError, match="dt must be a finite number > 0; got True"):
+        SimParams(dt=True)

@@ -9,6 +9,7 @@ import csv
 import functools
 import io
 import math
+import os
 import shlex
 import sys
 from dataclasses import asdict, dataclass, field
@@ -23,7 +24,7 @@ from colson.eval.records import EpisodeRecord
 from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
 from colson.guidance import GUIDED_SAMPLERS, check_samples
 from colson.io import atomic_write_json, atomic_write_text
-from colson.sim.state import SPLIT_SIZE, SPLITS, SimParams
+from colson.sim.state import MAX_SEED, SPLIT_SIZE, SPLITS, SimParams
 
 BUILTIN_POLICIES = {"orca": OrcaRobot, "constant_velocity": ConstantVelocityRobot}
 DEFAULT_POLICY = "qsm-a"
@@ -67,8 +68,23 @@ class EvalSpec:
     `colson.guidance.rollout.GuidedDiffusionRobot`)."""
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.policy, str) and self.policy):
+            raise ValueError(f"policy must be a non-empty string (a rollout policy, a shipped name or a checkpoint "
+                             f"path); got {self.policy!r}")
+        if not isinstance(self.sim, SimParams):
+            raise ValueError(f"sim must be a SimParams; got {type(self.sim).__name__}")
         if self.split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {self.split!r}")
+        for name in ("episodes", "first_case", "workers", "torch_threads", "batch_size", "seed", "guidance_samples"):
+            if isinstance(getattr(self, name), bool):  # True is an int to Python, not a count to a user
+                raise ValueError(f"{name} must be an integer; got {getattr(self, name)!r}")
+        check_seed(self.seed, "seed")
+        if self.train_seed is not None:
+            check_seed(self.train_seed, "train_seed")
+        if self.method is not None and not isinstance(self.method, str):
+            raise ValueError(f"method must be a string or None; got {self.method!r}")
+        if isinstance(self.guidance, str) or not isinstance(self.guidance, (tuple, list)):
+            raise ValueError(f"guidance must be a tuple of NAME[:WEIGHT] strings; got {self.guidance!r}")
         if not (isinstance(self.episodes, int) and self.episodes >= 1):
             raise ValueError(f"episodes must be an integer >= 1; got {self.episodes!r}")
         size = SPLIT_SIZE[self.split]
@@ -89,6 +105,13 @@ class EvalSpec:
         if self.guided_sampler not in GUIDED_SAMPLERS:
             raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {self.guided_sampler!r}")
         check_guidance_samples(self.guidance_samples, self.guidance)
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """A seed must be an integer in 0..MAX_SEED (numpy's and torch's generators take it); returns it."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"{name} must be an integer in 0..{MAX_SEED}; got {seed!r}")
+    return int(seed)
 
 
 def check_guidance_samples(samples, guidance) -> None:
@@ -192,9 +215,11 @@ def _extra_metrics(records: list[EpisodeRecord]) -> dict:
 
 
 def write_results(result: dict, records: list[EpisodeRecord], json_path=None, csv_path=None) -> None:
-    """Write the aggregated object as JSON and one CSV row per episode, atomically."""
+    """Write the aggregated object as JSON and one CSV row per episode, atomically. An OSError names the path
+    asked for, not the temporary file the atomic write goes through."""
     if json_path:
-        atomic_write_json(json_path, _json_safe(result))
+        with _naming(json_path):
+            atomic_write_json(json_path, _json_safe(result))
     if csv_path:
         buf = io.StringIO()
         w = csv.writer(buf)
@@ -204,7 +229,23 @@ def write_results(result: dict, records: list[EpisodeRecord], json_path=None, cs
         for r in records:
             w.writerow([r.case, r.outcome, r.collision_kind, f"{r.time:.2f}", r.steps,
                         f"{average_return(r.rewards, r.discount):.6f}"])
-        atomic_write_text(csv_path, buf.getvalue())
+        with _naming(csv_path):
+            atomic_write_text(csv_path, buf.getvalue())
+
+
+class _naming:
+    """Re-raise an OSError of a write as one about `path` itself."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if isinstance(exc, OSError) and exc.filename != str(self.path):
+            raise OSError(exc.errno, exc.strerror or str(exc), str(self.path)) from exc
+        return False
 
 
 def _json_safe(obj):
@@ -237,20 +278,83 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def check_output_path(path, option: str, suffixes: tuple[str, ...] | None = None) -> Path | None:
-    """Refuse, before any work, an output path that cannot be written: a suffix outside `suffixes`, or a
-    parent that is an existing file. `option` names the path in the message (a CLI option or an argument)."""
+NAME_MAX = 255
+"""Bytes in one file or folder name on the usual file systems (ext4, xfs, btrfs, tmpfs, APFS)."""
+TEMP_NAME_EXTRA = 14
+"""Bytes the atomic write adds to a file's name for its temporary file (`colson.io`: '.NAME.XXXXXXXX.tmp')."""
+
+
+def check_output_path(path, option: str, suffixes: tuple[str, ...] | None = None,
+                      folder: bool = False) -> Path | None:
+    """Refuse, before any work, an output path that cannot be written, with a ValueError naming `option` (a CLI
+    option or an argument): an empty path; a suffix outside `suffixes`; a name over NAME_MAX bytes (a file's
+    leaving room for its temporary file); an existing folder where a file is asked for (or a file where a
+    folder is); a parent that is a file; or a place where nothing can be created, found by creating and
+    removing a probe file in the nearest folder that exists (a system folder such as /proc, a read-only
+    mount).
+
+    Args:
+        path: the output path, or None (nothing to check).
+        option: how the message names it.
+        suffixes: the allowed suffixes (lower case, with the dot), None for any.
+        folder: True for an output folder (created if absent), False for a file.
+
+    Returns:
+        the path as a Path (None for None).
+    """
     if path is None:
         return None
-    path = Path(path)
+    what = "folder" if folder else "file"
+    if not isinstance(path, (str, os.PathLike)):
+        raise ValueError(f"{option} must be a path to a {what}; got {path!r}")
+    text = os.fspath(path)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    if not text.strip():
+        raise ValueError(f"{option} must name a {what}; got an empty path {text!r}")
+    if "\0" in text:
+        raise ValueError(f"{option} must not hold a NUL character; got {text!r}")
+    if not folder and (text.endswith(("/", os.sep)) or os.path.basename(text) in (".", "..")):
+        raise ValueError(f"{option} must name a file, not a folder; got {text!r}")
+    path = Path(text)
     if suffixes is not None and path.suffix.lower() not in suffixes:
         raise ValueError(f"{option} {path}: the suffix must be one of {', '.join(suffixes)}")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
-            break
+    for part in path.parts:
+        limit = NAME_MAX if (folder or part != path.name) else NAME_MAX - TEMP_NAME_EXTRA
+        size = len(os.fsencode(part))
+        if size > limit:
+            room = "" if limit == NAME_MAX else ", leaving room for the temporary file of the atomic write"
+            raise ValueError(f"{option}: a file or folder name may have at most {limit} bytes{room}; "
+                             f"{part[:24]}...{part[-8:]} has {size}")
+    if path.exists():
+        if folder and not path.is_dir():
+            raise ValueError(f"{option} {path}: is a file, not a folder")
+        if not folder and path.is_dir():
+            raise ValueError(f"{option} {path}: is a folder, not a file")
+    nearest = path if folder and path.is_dir() else None
+    if nearest is None:
+        for parent in path.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+                nearest = parent
+                break
+    if nearest is not None:
+        _probe(nearest, option, path)
     return path
+
+
+def _probe(folder: Path, option: str, path: Path) -> None:
+    """Create and remove a file in `folder`, or a ValueError saying why nothing can be written there."""
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".colson-probe-")
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(f"{option} {path}: cannot write in {folder} ({reason})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def render_record(record: EpisodeRecord, path, title: str | None = None) -> Path:
@@ -258,11 +362,12 @@ def render_record(record: EpisodeRecord, path, title: str | None = None) -> Path
     from colson.eval import render as r
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() in ANIMATION_SUFFIXES:
-        r.animate(record, path)
-    else:
-        r.render_trajectory(record, path, title=title)
+    with _naming(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.suffix.lower() in ANIMATION_SUFFIXES:
+            r.animate(record, path)
+        else:
+            r.render_trajectory(record, path, title=title)
     return path
 
 
@@ -272,7 +377,21 @@ def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], co
     from colson.eval import render as r
     from colson.eval.rollouts import run_episodes
 
+    # Every argument up front: with `compare`, a bad guidance term would otherwise fail after the first run.
+    if not (isinstance(policy, str) and policy):
+        raise ValueError(f"policy must be a non-empty string (a rollout policy, a shipped name or a checkpoint "
+                         f"path); got {policy!r}")
+    if not isinstance(sim, SimParams):
+        raise ValueError(f"sim must be a SimParams; got {type(sim).__name__}")
+    size = SPLIT_SIZE["test"]
+    if isinstance(case, bool) or not isinstance(case, (int, np.integer)) or not 0 <= case < size:
+        raise ValueError(f"case must be an integer from 0 to {size - 1} (the test split's cases); got {case!r}")
+    check_seed(seed, "seed")
+    parse_guidance(guidance)
+    if guided_sampler not in GUIDED_SAMPLERS:
+        raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {guided_sampler!r}")
     check_guidance_samples(guidance_samples, guidance)
+    out = check_output_path(out, "out", STILL_SUFFIXES if compare else STILL_SUFFIXES + ANIMATION_SUFFIXES)
 
     def play(terms):
         robot = make_policy(policy, terms, guided_sampler=guided_sampler, guidance_samples=guidance_samples)
@@ -284,8 +403,9 @@ def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], co
         recs = [play(()), play(tuple(guidance))]
         chains = f", best of {guidance_samples}" if guidance_samples > 1 else ""
         titles = ["w/o guidance", "w/ guidance (" + " ".join(guidance) + chains + ")"]
-        out.parent.mkdir(parents=True, exist_ok=True)
-        r.render_side_by_side(recs, titles, out)
+        with _naming(out):
+            out.parent.mkdir(parents=True, exist_ok=True)
+            r.render_side_by_side(recs, titles, out)
         return [out]
     return [render_record(play(tuple(guidance)), out, title=f"{policy}, {sim.scenario}, case {case}")]
 
@@ -393,18 +513,21 @@ def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: in
     """Train a learner from a YAML config (algo None: the file's) or its shipped preset, or resume a run folder
     (`episodes`: extend it). Returns best.safetensors, or last.safetensors when interrupted."""
     from colson import config as cfgmod
-    from colson import training
 
     if resume_dir is not None:
+        from colson import training
+
         run = Path(resume_dir)
         return training.train(training.load_run_config(run), run, resume=True, progress=progress, extend_to=episodes)
     if algo is None and config_path is None:
         algo = DEFAULT_ALGO
     cfg = cfgmod.load_train_config(algo, config_path)  # algo None: the config file's own
-    cfg = cfgmod.with_overrides(cfg, seed=seed, episodes=episodes)
-    run = Path(out) if out else Path("runs") / f"{cfg.algo}-seed{seed}"
+    cfg = cfgmod.with_overrides(cfg, seed=seed, episodes=episodes)  # refused here, before the trainer loads
+    run = check_output_path(out, "out", folder=True) if out else Path("runs") / f"{cfg.algo}-seed{seed}"
+    from colson import training
+
     return training.train(cfg, run, resume=False, progress=progress)
 
 
 __all__ = ["EvalSpec", "evaluate", "write_results", "format_table", "make_policy", "parse_guidance", "CORE_KEYS",
-           "check_output_path", "STILL_SUFFIXES", "ANIMATION_SUFFIXES"]
+           "check_output_path", "check_seed", "STILL_SUFFIXES", "ANIMATION_SUFFIXES"]

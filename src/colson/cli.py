@@ -17,7 +17,8 @@ from colson.sim.state import HUMAN_MODELS, KINEMATICS, SCENARIOS, SPLITS
 _OPTION_OF_FIELD = {"num_humans": "--humans", "first_case": "--first-case", "episodes": "--episodes",
                     "batch_size": "--batch-size", "torch_threads": "--torch-threads", "workers": "--workers",
                     "corridor_width": "--corridor-width", "corridor_offset": "--corridor-offset",
-                    "guidance_samples": "--guidance-samples"}
+                    "guidance_samples": "--guidance-samples", "seed": "--seed", "train_seed": "--train-seed",
+                    "num_episodes": "--episodes", "case": "--case", "method": "--method", "policy": "--policy"}
 _FIELD = re.compile(r"(" + "|".join(_OPTION_OF_FIELD) + r")\b")
 # What a failing command may raise for bad input or a bad file (CheckpointError is a RuntimeError, OSError
 # covers an output path through an existing file or a folder that cannot be written).
@@ -28,6 +29,7 @@ def _fail(exc: Exception):
     message = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
     if isinstance(exc, OSError) and exc.filename is not None:
         message = f"{exc.filename}: {exc.strerror}"
+    message = " ".join(line.strip() for line in message.splitlines() if line.strip())  # one line, always
     field = _FIELD.match(message)  # "num_humans must be ..." -> "--humans (num_humans) must be ..."
     if field:
         message = f"{_OPTION_OF_FIELD[field.group(1)]} ({field.group(1)}){message[field.end():]}"
@@ -51,8 +53,12 @@ def _sim_options(f):
 
 
 def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width=None, corridor_offset=None):
-    from colson.sim.state import SimParams
+    from colson.sim.state import HALLWAY_SCENARIOS, SimParams
 
+    for option, value in (("--corridor-width", corridor_width), ("--corridor-offset", corridor_offset)):
+        if value is not None and scenario not in HALLWAY_SCENARIOS:
+            raise ValueError(f"{option} applies only to the scenarios with a corridor "
+                             f"({', '.join(HALLWAY_SCENARIOS)}); got --scenario {scenario}")
     extra = {k: v for k, v in (("corridor_width", corridor_width), ("corridor_offset", corridor_offset))
              if v is not None}
     return SimParams.for_scenario(scenario, humans, human_model=human_model, robot_visible=visible,
@@ -97,7 +103,7 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
         for option, path, suffixes in (("--json", json_path, None), ("--csv", csv_path, None),
                                        ("--render", render_path, api.STILL_SUFFIXES)):
             api.check_output_path(path, option, suffixes)
-        spec = api.EvalSpec(policy=policy or api.DEFAULT_POLICY,
+        spec = api.EvalSpec(policy=api.DEFAULT_POLICY if policy is None else policy,
                             sim=_sim_params(scenario, human_model, visible, humans, kinematics, corridor_width,
                                            corridor_offset),
                             episodes=episodes, first_case=first_case, split=split, seed=seed,
@@ -105,18 +111,24 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
                             torch_threads=torch_threads, method=method, train_seed=train_seed,
                             guided_sampler=guided_sampler, guidance_samples=guidance_samples)
         result, records = api.evaluate(spec, progress=progress)
-        api.write_results(result, records, json_path, csv_path)
-        if render_path:
-            api.render_record(records[0], render_path, title=f"{spec.policy}, case {records[0].case}")
     except USER_ERRORS as exc:
         _fail(exc)
     vis = "visible" if visible else "invisible"
     click.echo(f"{spec.policy} | {scenario} | {spec.sim.num_humans} {human_model} pedestrians | robot {vis} | "
                f"{split} cases {first_case}..{first_case + episodes - 1}")
-    click.echo(api.format_table(result))
-    for path in (json_path, csv_path, render_path):
-        if path:
-            click.echo(f"wrote {path}")
+    click.echo(api.format_table(result))  # shown before any file is written, so a failing write loses nothing
+    try:
+        if json_path is not None:
+            api.write_results(result, records, json_path=json_path)
+            click.echo(f"wrote {json_path}")
+        if csv_path is not None:
+            api.write_results(result, records, csv_path=csv_path)
+            click.echo(f"wrote {csv_path}")
+        if render_path is not None:
+            api.render_record(records[0], render_path, title=f"{spec.policy}, case {records[0].case}")
+            click.echo(f"wrote {render_path}")
+    except USER_ERRORS as exc:
+        _fail(exc)
 
 
 @main.command("run")
@@ -127,16 +139,19 @@ def run_cmd(out, episodes):
     from colson import api
 
     try:
-        out = api.check_output_path(out, "--out")  # click refuses --out as an existing file itself
+        out = api.check_output_path(out, "--out", folder=True)
         result, records = api.evaluate(api.EvalSpec(episodes=episodes), progress=True)
+    except USER_ERRORS as exc:
+        _fail(exc)
+    click.echo(f"{api.DEFAULT_POLICY} | circle_crossing | 5 orca pedestrians | robot visible | "
+               f"test cases 0..{episodes - 1}")
+    click.echo(api.format_table(result))  # shown before any file is written, so a failing write loses nothing
+    try:
         api.write_results(result, records, out / "metrics.json", out / "episodes.csv")
         picture = api.render_record(records[0], out / "trajectory.png",
                                     title=f"{api.DEFAULT_POLICY}, test case {records[0].case}")
     except USER_ERRORS as exc:
         _fail(exc)
-    click.echo(f"{api.DEFAULT_POLICY} | circle_crossing | 5 orca pedestrians | robot visible | "
-               f"test cases 0..{episodes - 1}")
-    click.echo(api.format_table(result))
     click.echo(f"wrote {out / 'metrics.json'}, {out / 'episodes.csv'}, {picture}")
 
 
@@ -159,6 +174,7 @@ def report_cmd(results_dir, out, verify, cases, allow_skipped):
 
     if not verify:
         try:
+            api.check_output_path(out, "--out", folder=True)
             paths = api.report(Path(results_dir), Path(out) if out else None)
         except USER_ERRORS as exc:
             _fail(exc)
@@ -207,8 +223,8 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
         api.check_output_path(out, "--out", api.STILL_SUFFIXES if compare else
                               api.STILL_SUFFIXES + api.ANIMATION_SUFFIXES)
         sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset)
-        paths = api.render(policy or api.DEFAULT_POLICY, sim, case, tuple(guidance), compare, seed, Path(out),
-                           guided_sampler, guidance_samples)
+        paths = api.render(api.DEFAULT_POLICY if policy is None else policy, sim, case, tuple(guidance), compare,
+                           seed, Path(out), guided_sampler, guidance_samples)
     except USER_ERRORS as exc:
         _fail(exc)
     for p in paths:
@@ -241,6 +257,7 @@ def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress)
             raise click.UsageError(f"--resume continues a run with its own config; leave out {', '.join(given)} "
                                    "(only --episodes, to extend it, and --progress apply)")
     try:
+        api.check_output_path(out, "--out", folder=True)
         path = api.train(algo, config_path, seed, episodes, out, resume_dir, progress)
     except USER_ERRORS as exc:
         _fail(exc)
@@ -264,7 +281,11 @@ def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
     if local and address:
         raise click.UsageError("--local runs without Ray; leave out --address")
     try:
+        from colson import api
+
         g = grid.load_grid(spec_path)
+        if not dry_run:
+            api.check_output_path(out, "--out", folder=True)
         if dry_run:
             for cell in g.cells:
                 done = "done" if grid.result_path(cell, out).is_file() else "todo"

@@ -25,7 +25,7 @@ from colson.algos.dipo import DIPOConfig
 from colson.algos.qsm import QSMConfig
 from colson.algos.qvpo import QVPOConfig
 from colson.algos.qvwr import QVWRConfig
-from colson.sim.state import SPLIT_SIZE, SimParams
+from colson.sim.state import MAX_SEED, SPLIT_SIZE, SimParams
 
 
 class ConfigError(ValueError):
@@ -138,7 +138,11 @@ def from_dict(data: dict, cls, where: str = ""):
     except (TypeError, ValueError) as e:
         if isinstance(e, ConfigError):
             raise
-        raise ConfigError(f"{where or cls.__name__}: {e}") from e
+        message = str(e)
+        head = message.split(" ", 1)[0]
+        if where and head in names:  # "gamma must be ..." in sim -> "sim.gamma must be ..."
+            raise ConfigError(f"{where}.{message}") from e
+        raise ConfigError(f"{where or cls.__name__}: {message}") from e
 
 
 def to_yaml(obj) -> str:
@@ -162,7 +166,12 @@ def from_yaml(source: str | Path, cls):
         raise ConfigError(f"invalid YAML{where}: {e}") from e
     if data is None and where:  # an empty file is a mistake, not a request for the bare defaults
         raise ConfigError(f"config file{where} is empty; give at least the keys that differ from the defaults")
-    return from_dict(data or {}, cls)
+    if not where:
+        return from_dict(data or {}, cls)
+    try:
+        return from_dict(data, cls)
+    except ConfigError as e:  # name the file too: "configs/x.yaml: sim.gamma must be in (0, 1]; got 5.0"
+        raise ConfigError(f"{path}: {e}") from e
 
 
 def replace(obj, **changes):
@@ -188,6 +197,20 @@ def _check_int(obj, name: str, low: int) -> None:
     v = getattr(obj, name)
     if isinstance(v, bool) or not isinstance(v, int) or v < low:
         raise ValueError(f"{name} must be an integer >= {low}; got {v!r}")
+
+
+def _non_finite_field(obj, prefix: str = "") -> tuple[str, float] | None:
+    """The dotted name and value of the first NaN or infinite float in a (nested) config, or None."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            found = _non_finite_field(value, f"{prefix}{f.name}.")
+            if found:
+                return found
+        for i, v in enumerate(value if isinstance(value, tuple) else (value,)):
+            if isinstance(v, float) and not math.isfinite(v):
+                return (f"{prefix}{f.name}" + (f"[{i}]" if isinstance(value, tuple) else ""), v)
+    return None
 
 
 @dataclass(frozen=True)
@@ -249,7 +272,14 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {self.algo!r}")
-        _check_int(self, "seed", 0)
+        found = _non_finite_field(self)  # every learner's numbers, whatever its own checks let through
+        if found:
+            raise ValueError(f"{found[0]} must be a finite number; got {found[1]!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be an integer in 0..{MAX_SEED}; got {self.seed!r}")
+        for name, cls in (("sim", SimParams), ("qsm", QSMConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} must be a {cls.__name__}; got {type(getattr(self, name)).__name__}")
         for name in ("num_episodes", "prefill_episodes", "val_every_episodes", "critic_warm_start_updates"):
             _check_int(self, name, 0)
         for name in ("num_envs", "replay_capacity", "torch_threads", "checkpoint_every_episodes", "val_episodes",
@@ -263,6 +293,9 @@ class TrainConfig:
         if self.algo == "bc" and self.critic_warm_start_updates:
             raise ValueError(f"critic_warm_start_updates must be 0 for algo bc (BC has no critic); "
                              f"got {self.critic_warm_start_updates}")
+        if self.replay_capacity < self.qsm.batch_size:  # every learner draws its minibatches of qsm.batch_size
+            raise ValueError(f"replay_capacity must be >= qsm.batch_size ({self.qsm.batch_size}, the learners' "
+                             f"minibatch size); got {self.replay_capacity}")
         if self.val_episodes > SPLIT_SIZE["val"]:
             raise ValueError(f"val_episodes must be <= {SPLIT_SIZE['val']} (the val split's size); "
                              f"got {self.val_episodes}")

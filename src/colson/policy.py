@@ -29,7 +29,10 @@ from colson.nets.denoiser import DiffusionActor
 from colson.nets.gaussian import GaussianActor
 from colson.nets.schedule import GuidanceTerm, row_noise, sample
 from colson.pretrained import PRETRAINED_DIR, SHIPPED
-from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
+from colson.sim.state import HUMAN_DIM, MAX_COORD, ROBOT_DIM, Observation, check_array
+
+ROBOT_STATE_FIELDS = ("px", "py", "vx", "vy", "gx", "gy", "theta")
+"""The entries of `world_observation`'s robot_state, as its messages name them."""
 
 
 class _TrainedPolicy:
@@ -50,7 +53,9 @@ class _TrainedPolicy:
         self.num_threads = num_threads
 
     def _inputs(self, obs: Observation):
-        """Network inputs of `obs`, with torch's thread count pinned first."""
+        """Network inputs of `obs` (refused unless finite and in bounds: `check_observation`), with torch's thread
+        count pinned first."""
+        check_observation(obs)
         if self.num_threads is not None and torch.get_num_threads() != self.num_threads:
             torch.set_num_threads(self.num_threads)
         return obs_to_tensors(obs)
@@ -69,6 +74,8 @@ class _TrainedPolicy:
         Returns:
             (vx, vy) in m/s.
         """
+        if rng is not None and not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy.random.Generator or None; got {type(rng).__name__}")
         obs = world_observation(robot_state, human_states)
         noise = None
         if rng is not None and isinstance(self, DiffusionPolicy):
@@ -78,9 +85,43 @@ class _TrainedPolicy:
         return float(v[0]), float(v[1])
 
 
+def _finite_action(v: np.ndarray, name: str) -> np.ndarray:
+    """The (B, 2) velocities, or a RuntimeError where a row is not finite (it must never reach a robot)."""
+    ok = np.isfinite(v).all(axis=-1)
+    if not ok.all():
+        row = int(np.argmin(ok))
+        raise RuntimeError(f"non-finite action {v[row].tolist()} from policy {name} (row {row}) for finite inputs; "
+                           f"its network weights may hold NaN or inf")
+    return v
+
+
+def check_observation(obs: Observation, name: str = "obs") -> None:
+    """Refuse, with a ValueError naming the field, an observation a policy must not act on: real numbers of the
+    simulator's shapes, finite, positions within MAX_COORD (features, which are differences, within twice it).
+    Only the real pedestrians (mask True) are checked; wall_point and target_prev_pos rows may be all NaN (none).
+    """
+    if not isinstance(obs, Observation):
+        raise TypeError(f"{name} must be a colson.sim.state.Observation; got {type(obs).__name__}")
+    robot = check_array(f"{name}.robot", obs.robot, (None, ROBOT_DIM), 2 * MAX_COORD)
+    b = robot.shape[0]
+    mask = np.asarray(obs.mask)
+    if mask.dtype != np.bool_ and not (mask.dtype.kind in "iu" and np.isin(mask, (0, 1)).all()):
+        raise ValueError(f"{name}.mask must be booleans (True for a real pedestrian); got dtype {mask.dtype}")
+    if mask.ndim != 2 or mask.shape[0] != b:
+        raise ValueError(f"{name}.mask must have shape ({b}, N); got {mask.shape}")
+    check_array(f"{name}.humans", obs.humans, (b, mask.shape[1], HUMAN_DIM), 2 * MAX_COORD, mask=mask)
+    check_array(f"{name}.robot_pos", obs.robot_pos, (b, 2))
+    check_array(f"{name}.wall_point", obs.wall_point, (b, 2), nan_rows=True)
+    check_array(f"{name}.target_prev_pos", obs.target_prev_pos, (b, 2), nan_rows=True)
+
+
 def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan),
                       target_prev=(np.nan, np.nan)) -> Observation:
     """One-row observation from world-frame quantities, in the simulator's feature layout.
+
+    Every quantity must be a finite real number of magnitude at most MAX_COORD (1e4 m, m/s or rad); anything
+    else (NaN, inf, 1e30, booleans, complex numbers, a wrong shape) is refused with a ValueError naming the
+    argument, so that no NaN action can come out of it.
 
     Args:
         robot_state: (px, py, vx, vy, gx, gy, theta): position, velocity, goal (m, m/s) and heading (rad).
@@ -91,13 +132,31 @@ def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan),
     Returns:
         `Observation` with B = 1.
     """
-    px, py, vx, vy, gx, gy, theta = (float(v) for v in robot_state)
-    hs = np.asarray(human_states, dtype=np.float64).reshape(-1, 4)  # (N, 4)
+    state = np.asarray(robot_state)
+    if state.shape != (len(ROBOT_STATE_FIELDS),):
+        raise ValueError(f"robot_state must be the {len(ROBOT_STATE_FIELDS)} numbers "
+                         f"({', '.join(ROBOT_STATE_FIELDS)}); got shape {state.shape}")
+    try:
+        state = check_array("robot_state", state)
+    except ValueError:
+        if state.dtype.kind in "iuf":  # name the entry: "robot_state[4] (gx) must be finite; got inf"
+            for i, entry in enumerate(ROBOT_STATE_FIELDS):
+                check_array(f"robot_state[{i}] ({entry})", state[i])
+        raise
+    hs = np.asarray(human_states)
+    if hs.size == 0 and hs.dtype.kind in "iuf":
+        hs = np.zeros((0, 4))
+    if not ((hs.ndim == 2 and hs.shape[1] == 4) or (hs.ndim == 1 and hs.size % 4 == 0)):
+        raise ValueError(f"human_states must have shape (N, 4), rows (px, py, vx, vy); got {hs.shape}")
+    hs = check_array("human_states", hs.reshape(-1, 4))  # (N, 4)
+    wall_point = check_array("wall_point", np.reshape(wall_point, -1), (2,), nan_rows=True)
+    target_prev = check_array("target_prev", np.reshape(target_prev, -1), (2,), nan_rows=True)
+    px, py, vx, vy, gx, gy, theta = (float(v) for v in state)
     robot = np.array([[gx - px, gy - py, vx, vy, theta]], dtype=np.float32)  # (1, 5)
     humans = (hs - np.array([px, py, vx, vy]))[None].astype(np.float32)  # (1, N, 4)
     return Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
-                       robot_pos=np.array([[px, py]]), wall_point=np.asarray(wall_point, float).reshape(1, 2),
-                       target_prev_pos=np.asarray(target_prev, float).reshape(1, 2))
+                       robot_pos=np.array([[px, py]]), wall_point=wall_point.reshape(1, 2),
+                       target_prev_pos=target_prev.reshape(1, 2))
 
 
 def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig, dict]:
@@ -192,7 +251,7 @@ class DiffusionPolicy(_TrainedPolicy):
                                   row_exact=row_exact)
             if not deterministic and self.exploration_std > 0:
                 a = (a + self.exploration_std * torch.randn(a.shape, generator=self.generator)).clamp(-1, 1)
-        return action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref)
+        return _finite_action(action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref), self.name)
 
 
 class GaussianPolicy(_TrainedPolicy):
@@ -215,10 +274,10 @@ class GaussianPolicy(_TrainedPolicy):
         t = self._inputs(obs)
         if row_exact:
             a = np.clip(gaussian_mean_rows(self.actor, t.robot.numpy(), t.humans.numpy(), t.mask.numpy()), -1, 1)
-            return action_to_velocity(a.astype(np.float64), self.v_pref)
+            return _finite_action(action_to_velocity(a.astype(np.float64), self.v_pref), self.name)
         with torch.inference_mode():
             a = self.actor.mean(t.robot, t.humans, t.mask).clamp(-1.0, 1.0)  # a no-op for tanh means
-        return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
+        return _finite_action(action_to_velocity(a.numpy().astype(np.float64), self.v_pref), self.name)
 
 
 class BestOfNPolicy(DiffusionPolicy):
@@ -246,7 +305,7 @@ class BestOfNPolicy(DiffusionPolicy):
         if not row_exact:
             with torch.inference_mode():
                 a = best_of_n(self.actor, self.critic, t, self.samples, generator=self.generator, noise=noise)
-            return action_to_velocity(a.numpy().astype(np.float64), self.v_pref)
+            return _finite_action(action_to_velocity(a.numpy().astype(np.float64), self.v_pref), self.name)
         n, b = self.samples, obs.batch_size
         with torch.inference_mode():
             a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise, repeats=n,
@@ -255,7 +314,7 @@ class BestOfNPolicy(DiffusionPolicy):
         q = np.minimum(critic_rows(self.critic.q1, *inputs, a, repeats=n),
                        critic_rows(self.critic.q2, *inputs, a, repeats=n)).reshape(b, n)
         best = a.reshape(b, n, -1)[np.arange(b), q.argmax(axis=1)]  # (B, A)
-        return action_to_velocity(best.astype(np.float64), self.v_pref)
+        return _finite_action(action_to_velocity(best.astype(np.float64), self.v_pref), self.name)
 
 
 def policy_from_checkpoint(path: str | Path, seed: int = 0, name: str | None = None):

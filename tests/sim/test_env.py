@@ -151,3 +151,36 @@ def test_corridor_companion_observes_walls_and_target():
     assert np.isfinite(obs.wall_point).all() and np.isfinite(obs.target_prev_pos).all()
     np.testing.assert_allclose(obs.target_prev_pos, env.state.human_pos[:, 0] - env.state.human_vel[:, 0] * 0.25)
     assert (first.wall_point[:, 0] == 3.0).all()  # the right-hand wall's face is nearest at the start
+
+
+@pytest.mark.parametrize("actions,match", [
+    (np.zeros((2, 2), complex), "actions must hold real numbers; got complex numbers"),
+    (np.zeros((2, 2), bool), "actions must hold real numbers, not booleans"),
+    (np.full((2, 2), 1e30), r"actions must be at most 10000 in magnitude; got 1e\+30 at index \(0, 0\)"),
+    ([[0.0, 0.0], [-np.inf, 0.0]], r"actions must be finite; got -inf at index \(1, 0\)"),
+    ([["a", "b"], ["c", "d"]], "actions must hold real numbers"),
+    (np.zeros(4), r"actions must have shape \(2, 2\)"),
+])
+def test_step_refuses_non_real_and_absurd_actions(actions, match):
+    env = BatchedCrowdEnv(SimParams(), 2)
+    env.reset()
+    before = env.state.copy()
+    with pytest.raises(ValueError, match=match):
+        env.step(actions)
+    np.testing.assert_array_equal(env.state.robot_pos, before.robot_pos)  # refused before anything moved
+    env.step(np.array([[0, 1], [1, 0]]))  # integer actions are real numbers
+
+
+def test_constructor_arguments_are_checked():
+    with pytest.raises(ValueError, match=r"first_case must be an integer from 0 to 499 \(split 'test' has 500 cases\); "
+                                         r"got -5"):
+        BatchedCrowdEnv(SimParams(), 2, split="test", first_case=-5)
+    with pytest.raises(ValueError, match="first_case must be an integer from 0 to 999"):
+        BatchedCrowdEnv(SimParams(), 2, split="val", first_case=1000)
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1; got True"):
+        BatchedCrowdEnv(SimParams(), True)
+    with pytest.raises(ValueError, match="seed must be an integer >= 0; got -1"):
+        BatchedCrowdEnv(SimParams(), 2, seed=-1)
+    with pytest.raises(TypeError, match="params must be a SimParams; got dict"):
+        BatchedCrowdEnv({"scenario": "corridor"}, 2)
+    assert BatchedCrowdEnv(SimParams(), np.int64(2), split="test", first_case=np.int64(499)).reset().batch_size == 2

@@ -51,7 +51,7 @@ import torch
 from colson.algos.common import action_to_velocity
 from colson.guidance import GUIDANCE_NAMES
 from colson.nets.schedule import GuidanceTerm
-from colson.sim.state import Observation, SimParams
+from colson.sim.state import MAX_SPEED, Observation, SimParams, check_array
 
 CostFn = Callable[[torch.Tensor, int], torch.Tensor]
 """cost_fn(x0_hat (B, 2), k) -> (B,) cost, k the chain position (unused: the paper guides every step alike)."""
@@ -167,7 +167,10 @@ def weighted_cost(guidance: Sequence[GuidanceTerm], actions) -> np.ndarray:
 
 def check_term(name: str, weight) -> tuple[str, float]:
     """Validate one (name, weight) guidance term; returns it with the weight as a float."""
-    weight = float(weight)
+    try:
+        weight = float(weight)
+    except (TypeError, ValueError):
+        raise ValueError(f"guidance weight must be a number; got {weight!r} for {name!r}") from None
     if name not in GUIDANCE_NAMES:
         raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)}; got {name!r}")
     if not (np.isfinite(weight) and weight >= 0):
@@ -196,9 +199,25 @@ def build_guidance(terms: Sequence[tuple[str, float]], obs: Observation, params:
         list of (cost_fn, weight).
 
     Raises:
-        ValueError: an unknown name or a negative or non-finite weight.
+        ValueError: an unknown name or a negative or non-finite weight; a robot position that is not finite or
+            beyond MAX_COORD (1e4 m); a wall point or target position that is inf or beyond MAX_COORD (a row of
+            NaN, none, is allowed); a v_pref that is not a finite number in (0, MAX_SPEED].
     """
-    v_pref = float(params.robot_v_pref if v_pref is None else v_pref)
+    if not isinstance(params, SimParams):
+        raise TypeError(f"params must be a SimParams; got {type(params).__name__}")
+    v_pref = params.robot_v_pref if v_pref is None else v_pref
+    if isinstance(v_pref, bool) or not isinstance(v_pref, (int, float, np.floating, np.integer)) \
+            or not 0 < v_pref <= MAX_SPEED:
+        raise ValueError(f"v_pref must be a finite number in (0, {MAX_SPEED:g}] m/s; got {v_pref!r}")
+    v_pref = float(v_pref)
+    terms = [check_term(name, weight) for name, weight in terms]
+    if any(weight > 0 for _, weight in terms):  # the guidance inputs, once per call
+        b = np.shape(obs.robot)[0]  # B, the observation's rows
+        check_array("obs.robot_pos", obs.robot_pos, (b, 2))
+        if any(name == "wall" and weight > 0 for name, weight in terms):
+            check_array("obs.wall_point", obs.wall_point, (b, 2), nan_rows=True)
+        if any(name == "companion" and weight > 0 for name, weight in terms):
+            check_array("obs.target_prev_pos", obs.target_prev_pos, (b, 2), nan_rows=True)
     out: list[GuidanceTerm] = []
     for name, weight in terms:
         name, weight = check_term(name, weight)

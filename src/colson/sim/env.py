@@ -15,7 +15,11 @@ import numpy as np
 
 from colson.sim.crowd import Crowd, StepOut, write_episode
 from colson.sim.scenarios import generate
-from colson.sim.state import SPLIT_SIZE, SPLITS, Observation, Outcome, SimParams
+from colson.sim.state import MAX_COORD, SPLIT_SIZE, SPLITS, Observation, Outcome, SimParams, check_array
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 class BatchedCrowdEnv:
@@ -30,12 +34,19 @@ class BatchedCrowdEnv:
     """
 
     def __init__(self, params: SimParams, num_envs: int, seed: int = 0, split: str = "train", first_case: int = 0):
+        if not isinstance(params, SimParams):
+            raise TypeError(f"params must be a SimParams; got {type(params).__name__}")
         if split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}; got {split!r}")
-        if not (isinstance(num_envs, int) and num_envs >= 1):
+        if not (_is_int(num_envs) and num_envs >= 1):
             raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
-        if not (isinstance(seed, (int, np.integer)) and seed >= 0):
+        if not (_is_int(seed) and seed >= 0):
             raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
+        size = SPLIT_SIZE[split]
+        if not (_is_int(first_case) and 0 <= first_case < size):
+            raise ValueError(f"first_case must be an integer from 0 to {size - 1} (split {split!r} has {size} cases); "
+                             f"got {first_case!r}")
+        num_envs, seed, first_case = int(num_envs), int(seed), int(first_case)
         self.params = params
         self.crowd = Crowd(params)
         self.num_envs = num_envs
@@ -61,9 +72,15 @@ class BatchedCrowdEnv:
         return self.crowd.observe(self.state)
 
     def step(self, actions: np.ndarray):
-        """Step all B environments; returns (obs, reward, terminated, truncated, info)."""
+        """Step all B environments; returns (obs, reward, terminated, truncated, info).
+
+        Args:
+            actions: (B, 2) real numbers as in SimParams.kinematics, finite and at most MAX_COORD in magnitude
+                (then clipped to v_pref); booleans, complex numbers, NaN and inf are refused with a ValueError.
+        """
         if self.state is None:
             raise RuntimeError("call reset() before step()")
+        actions = check_array("actions", actions, (self.num_envs, 2), MAX_COORD)
         out: StepOut = self.crowd.step(self.state, actions)
         self.episode_return += out.reward
         self.episode_steps += 1

@@ -16,6 +16,8 @@ import numpy as np
 SCENARIOS = ("circle_crossing", "square_crossing", "corridor", "companion", "corridor_companion")
 HALLWAY_SCENARIOS = ("corridor", "corridor_companion")
 """Scenarios played between the corridor's walls (corridor_width, corridor_offset, corridor_length apply)."""
+HALLWAY_MAX_HUMAN_RADIUS = 0.5
+"""Pedestrian radius (m) below which the hallway's staggered start rows always leave room (SimParams checks it)."""
 TARGET_SCENARIOS = ("companion", "corridor_companion")
 """Scenarios whose pedestrian 0 is a companion target."""
 HUMAN_MODELS = ("orca", "sf")
@@ -32,6 +34,20 @@ hallway with a companion its target beside the robot and the hallway's three com
 # 100 val cases are its first 100, and selecting a shipped policy gets 1000 cases to tell 98% from 99%.
 SPLIT_SEED_BASE = {"test": 1000, "val": 0, "train": 1_000_000}
 SPLIT_SIZE = {"test": 500, "val": 1000, "train": 10**9}
+
+MAX_COORD = 1e4
+"""Largest magnitude the library accepts for a position (m), velocity (m/s) or heading (rad) that it is handed
+(observations, actions, guidance inputs): far beyond any arena (MAX_ARENA), and it stops absurd numbers (1e30)
+before they overflow the networks' float32 features. Relative features (goal minus position) may reach twice it."""
+MAX_ARENA = 1000.0
+"""Largest arena dimension (m): circle_radius, square_width, corridor_width and corridor_length, so that every
+position the simulator produces stays well inside MAX_COORD."""
+MAX_SPEED = 100.0
+"""Largest preferred speed (m/s) of the robot or a pedestrian."""
+MAX_SEED = 2**32 - 1
+"""Largest seed of a training run or of an evaluation's sampling noise (numpy's and torch's seeds take it)."""
+MAX_EPISODE_STEPS = 100_000
+"""Largest time_limit / dt: an episode longer than that would never end in practice (the default is 120)."""
 
 
 class Outcome(IntEnum):
@@ -54,13 +70,70 @@ def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _check_positive(obj, names: tuple[str, ...], allow_zero: bool = False) -> None:
     for name in names:
         value = getattr(obj, name)
-        ok = value >= 0 if allow_zero else value > 0
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
+        ok = _is_number(value) and math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+        if not ok:
             bound = ">= 0" if allow_zero else "> 0"
             raise ValueError(f"{name} must be a finite number {bound}; got {value!r}")
+
+
+def _check_at_most(obj, names: tuple[str, ...], bound: float, why: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if value > bound:
+            raise ValueError(f"{name} must be at most {bound:g} ({why}); got {value!r}")
+
+
+def check_array(name: str, value, shape: tuple[int | None, ...] | None = None, bound: float = MAX_COORD,
+                mask=None, nan_rows: bool = False) -> np.ndarray:
+    """`value` as a float64 array, or a ValueError naming `name`: it must hold real numbers (not booleans,
+    complex numbers, strings or objects), have `shape` (None entries free) and be finite with every magnitude at
+    most `bound`. One vectorised pass, cheap enough for every step.
+
+    Args:
+        name: the argument, as the message names it.
+        value: array-like.
+        shape: the expected shape, None for any size of that axis; None: any shape.
+        bound: the largest magnitude allowed (MAX_COORD by default).
+        mask: optional boolean array over the leading axes of `value`: only the True entries are checked
+            (padded pedestrian slots may hold anything).
+        nan_rows: rows (the last axis) that are all NaN stand for "none" (no wall, no target) and pass.
+
+    Returns:
+        the float64 array (a copy only where `value` was not float64 already).
+    """
+    arr = np.asarray(value)
+    if arr.dtype == np.bool_:
+        raise ValueError(f"{name} must hold real numbers, not booleans; got dtype bool")
+    if arr.dtype.kind not in "iuf":
+        kind = "complex numbers" if arr.dtype.kind == "c" else f"dtype {arr.dtype}"
+        raise ValueError(f"{name} must hold real numbers; got {kind}")
+    if shape is not None and (arr.ndim != len(shape)
+                              or any(want is not None and have != want for have, want in zip(arr.shape, shape))):
+        want = "(" + ", ".join("N" if w is None else str(w) for w in shape) + ("," if len(shape) == 1 else "") + ")"
+        raise ValueError(f"{name} must have shape {want}; got {arr.shape}")
+    arr = arr.astype(np.float64, copy=False)
+    ok = np.abs(arr) <= bound  # False for NaN and inf too
+    if nan_rows and arr.ndim:
+        ok |= np.isnan(arr).all(axis=-1, keepdims=True)
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool)
+        ok |= ~m.reshape(m.shape + (1,) * (arr.ndim - m.ndim))
+    if not ok.all():
+        index = tuple(int(i) for i in np.argwhere(~ok)[0])
+        bad = arr[index]
+        where = f" at index {index[0] if len(index) == 1 else index}" if arr.ndim else ""
+        if not math.isfinite(bad):
+            rule = "finite (or a whole row of NaN for none)" if nan_rows else "finite"
+            raise ValueError(f"{name} must be {rule}; got {bad}{where}")
+        raise ValueError(f"{name} must be at most {bound:g} in magnitude; got {bad:g}{where}")
+    return arr
 
 
 @dataclass(frozen=True)
@@ -83,7 +156,8 @@ class ORCAParams:
     def __post_init__(self) -> None:
         _check_positive(self, ("neighbor_dist", "time_horizon", "time_horizon_obst"))
         _check_positive(self, ("radius_margin", "robot_safety_space"), allow_zero=True)
-        if not (isinstance(self.max_neighbors, int) and self.max_neighbors >= 1):
+        if not (isinstance(self.max_neighbors, int) and not isinstance(self.max_neighbors, bool)
+                and self.max_neighbors >= 1):
             raise ValueError(f"max_neighbors must be an integer >= 1; got {self.max_neighbors!r}")
 
 
@@ -186,7 +260,8 @@ class SimParams:
         _check_choice("scenario", self.scenario, SCENARIOS)
         _check_choice("human_model", self.human_model, HUMAN_MODELS)
         _check_choice("kinematics", self.kinematics, KINEMATICS)
-        if not (isinstance(self.num_humans, int) and 0 <= self.num_humans <= 200):
+        if not (isinstance(self.num_humans, int) and not isinstance(self.num_humans, bool)
+                and 0 <= self.num_humans <= 200):
             raise ValueError(f"num_humans must be an integer in 0..200; got {self.num_humans!r}")
         if self.scenario in TARGET_SCENARIOS and self.num_humans < 1:
             raise ValueError(f"num_humans must be >= 1 in the {self.scenario} scenario (pedestrian 0 is the target); "
@@ -197,13 +272,51 @@ class SimParams:
                                "corridor_length", "robot_radius", "human_radius", "robot_v_pref", "human_v_pref",
                                "companion_target_speed", "max_rotation", "gamma"))
         _check_positive(self, ("discomfort_dist", "discomfort_penalty_factor"), allow_zero=True)
+        if not isinstance(self.discomfort_dt_factor, bool):
+            raise ValueError(f"discomfort_dt_factor must be true or false; got {self.discomfort_dt_factor!r}")
+        for name in ("success_reward", "collision_penalty", "corridor_offset"):
+            value = getattr(self, name)
+            if not (_is_number(value) and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number; got {value!r}")
+        if not self.gamma <= 1:
+            raise ValueError(f"gamma must be in (0, 1] (a discount); got {self.gamma!r}")
+        _check_at_most(self, ("circle_radius", "square_width", "corridor_width", "corridor_length"), MAX_ARENA,
+                       "m, MAX_ARENA")
+        _check_at_most(self, ("robot_v_pref", "human_v_pref", "companion_target_speed"), MAX_SPEED, "m/s, MAX_SPEED")
+        if self.time_limit / self.dt > MAX_EPISODE_STEPS:
+            raise ValueError(f"time_limit must be at most {MAX_EPISODE_STEPS} steps of dt = {self.dt:g} s "
+                             f"({MAX_EPISODE_STEPS * self.dt:g} s, MAX_EPISODE_STEPS); got {self.time_limit!r}")
+        if self.scenario in HALLWAY_SCENARIOS and not self.corridor_width > 2 * self.robot_radius:
+            raise ValueError(f"corridor_width must be more than {2 * self.robot_radius:g} m (2 * robot_radius) in the "
+                             f"{self.scenario} scenario: the corridor is too narrow for the robot; "
+                             f"got {self.corridor_width!r}")
+        # The arena every agent must fit in: radii below its half-size (the circle's radius, half the square's
+        # side or half the corridor's width).
+        if self.scenario in HALLWAY_SCENARIOS:
+            half, arena = self.corridor_width / 2.0, "corridor_width / 2"
+        elif self.scenario == "square_crossing":
+            half, arena = self.square_width / 2.0, "square_width / 2"
+        else:
+            half, arena = self.circle_radius, "circle_radius"
+        for name in ("robot_radius", "human_radius"):
+            if not getattr(self, name) < half:
+                raise ValueError(f"{name} must be less than {arena} = {half:g} m in the {self.scenario} scenario "
+                                 f"(the agents must fit in the arena); got {getattr(self, name)!r}")
+        if self.scenario in HALLWAY_SCENARIOS and not self.human_radius < HALLWAY_MAX_HUMAN_RADIUS:
+            # scenarios._corridor redraws a start until it clears the row before by 2 r + 0.2 m; rows are 1.2 m
+            # (+-0.3 m) apart, so a larger radius can leave no start at all (an endless redraw).
+            raise ValueError(f"human_radius must be less than {HALLWAY_MAX_HUMAN_RADIUS:g} m in the {self.scenario} "
+                             f"scenario (its pedestrians start in rows 1.2 m apart, 2 * human_radius + 0.2 m clear); "
+                             f"got {self.human_radius!r}")
         clear = self.corridor_width / 2.0 - self.robot_radius
         if self.scenario in HALLWAY_SCENARIOS and not abs(float(self.corridor_offset)) < clear:
             raise ValueError(f"corridor_offset must lie strictly between -{clear:g} and {clear:g} m (the route must "
-                             f"clear both walls: corridor_width / 2 - robot_radius); got {self.corridor_offset!r}")
+                             f"clear both walls: corridor_width / 2 - robot_radius = {self.corridor_width / 2:g} - "
+                             f"{self.robot_radius:g}); got {self.corridor_offset!r}")
         if self.time_limit <= 1.0:
             raise ValueError(f"time_limit must be > 1 s (the timeout fires at time_limit - 1); got {self.time_limit}")
-        if not (isinstance(self.max_spawn_attempts, int) and self.max_spawn_attempts >= 1):
+        if not (isinstance(self.max_spawn_attempts, int) and not isinstance(self.max_spawn_attempts, bool)
+                and self.max_spawn_attempts >= 1):
             raise ValueError(f"max_spawn_attempts must be an integer >= 1; got {self.max_spawn_attempts!r}")
 
     @property
