@@ -682,7 +682,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
         out_dir: where to write; ``results_dir / "report"`` by default. Created if needed.
 
     Returns:
-        The files written: per table ``<stem>.md`` and ``<stem>.tex``, the figures as PNG and SVG, and
+        The files written: per table ``<stem>.md`` and ``<stem>.tex``, the figures as PNG and SVG, the
+        README's headline table ``headline.md`` (where the shipped QSM-A's results are all there), and
         ``report.md`` last.
 
     Raises:
@@ -719,6 +720,13 @@ def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
     for fig in figures:
         if fig.suffix == ".png":
             sections += [f"![{fig.stem}]({fig.name})", ""]
+    from colson.eval.headline import headline_markdown
+
+    headline = headline_markdown(results)
+    if headline:
+        path = out_dir / "headline.md"
+        atomic_write_text(path, headline + "\n")
+        written.append(path)
     report = out_dir / "report.md"
     atomic_write_text(report, "\n".join(sections))
     written.append(report)
