@@ -166,7 +166,9 @@ def run_cmd(out, episodes):
 @click.option("--allow-skipped", is_flag=True, default=False,
               help="With --verify: files that cannot be checked (no per-case records, policy file absent) do not "
                    "fail the run.")
-def report_cmd(results_dir, out, verify, cases, allow_skipped):
+@click.option("--match", multiple=True,
+              help="With --verify, repeatable: only the result files whose path contains one of these.")
+def report_cmd(results_dir, out, verify, cases, allow_skipped, match):
     """Tables I-IV (Markdown and LaTeX) and figures from a folder of `colson eval --json` files."""
     import time
 
@@ -189,7 +191,10 @@ def report_cmd(results_dir, out, verify, cases, allow_skipped):
             click.echo(f"    {line}")
 
     try:
-        found = api.verify_results(api.result_files(Path(results_dir)), cases, progress=show)
+        files = [f for f in api.result_files(Path(results_dir)) if not match or any(m in str(f) for m in match)]
+        if not files:
+            raise ValueError(f"--match: no result file under {results_dir} contains {' or '.join(match)}")
+        found = api.verify_results(files, cases, progress=show)
     except USER_ERRORS as exc:
         _fail(exc)
     count = {s: sum(v.status == s for v in found) for s in ("identical", "differs", "no-records", "missing-policy")}

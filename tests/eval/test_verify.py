@@ -70,3 +70,12 @@ def test_verify_refuses_a_folder_without_results(tmp_path):
     assert res.exit_code != 0 and "no result files" in res.output
     res = CliRunner().invoke(main, ["report", "--verify", str(tmp_path), "--cases", "0"])
     assert res.exit_code != 0 and "cases" in res.output
+
+
+def test_match_picks_the_files_to_verify(tmp_path):
+    _eval(tmp_path / "orca.json", "--policy", "orca", "--episodes", "6")
+    _eval(tmp_path / "cv.json", "--policy", "constant_velocity", "--episodes", "6")
+    res = _verify(tmp_path, "--match", "cv.json")
+    assert res.exit_code == 0 and "verified 1 result files" in res.output and "cv.json" in res.output
+    res = _verify(tmp_path, "--match", "nothing-like-it")
+    assert res.exit_code != 0 and "--match" in res.output
