@@ -174,8 +174,8 @@ def test_sigkill_at_random_moments_resumes_bit_exactly_and_leaves_no_temp_files(
     # Kills at the n-th rename always land while the run is unfinished (any start renames at least 8 files until
     # the last checkpoint); the first one leaves a temp file for sure. Then a kill on a timer; the last resume
     # runs here.
-    moments = [("before", 2)] + [(kind, int(rng.integers(2, 9))) for kind in rng.choice(["before", "after"], 3)]
-    moments += [("time", float(rng.uniform(1.0, 8.0)))]
+    moments = [("before", 2)] + [(kind, int(rng.integers(2, 9))) for kind in rng.choice(["before", "after"], 15)]
+    moments += [("time", float(rng.uniform(1.0, 8.0))) for _ in range(4)]  # 20 in all
     kills, left = 0, []
     for kind, n in moments:
         rc = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path), kind, str(n)], env=env,
@@ -183,7 +183,7 @@ def test_sigkill_at_random_moments_resumes_bit_exactly_and_leaves_no_temp_files(
         assert rc in (0, -signal.SIGKILL), (kind, n, rc)
         kills += rc == -signal.SIGKILL
         left += [p.name for pattern in LEFTOVERS for p in run.glob(pattern)]
-    assert kills >= 4, (kills, moments)
+    assert kills >= 16, (kills, moments)
     assert any(name.endswith(".tmp") for name in left), left  # a kill left an orphan that a start removed
     training.train(training.load_run_config(run), run, resume=True, progress=False)
     _assert_same_run(reference[0], run)
