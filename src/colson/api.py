@@ -482,10 +482,10 @@ def verify_results(paths, cases: int = 20, progress=None) -> list[Verification]:
         obj = json.loads(path.read_text())
         config = obj.get("config", {})
         policy = str(config.get("policy", ""))
-        if "records" not in obj:
-            found = Verification(path, "no-records")
-        elif policy.endswith(".safetensors") and not Path(policy).is_file():
+        if policy.endswith(".safetensors") and not Path(policy).is_file():
             found = Verification(path, "missing-policy", differences=[f"policy file {policy} is not here"])
+        elif "records" not in obj:
+            found = Verification(path, "no-records")
         else:
             spec = _spec_from_result(config, cases)
             fresh, _ = evaluate(spec)
