@@ -143,6 +143,18 @@ def pack_encoder(enc: CrowdGNN) -> EncoderWeights:
                           w_a=_f32(enc.w_a), w_gcn=np.ascontiguousarray(np.stack([_f32(w) for w in enc.w_gcn])))
 
 
+@nb.njit(cache=True, inline="always")
+def _matmul(a, b, rows):
+    """(rows, K) x (K, F) -> (rows, F) float32 from the first `rows` rows of a, summed over K in order."""
+    out = np.zeros((rows, b.shape[1]), np.float32)
+    for i in range(rows):
+        for p in range(b.shape[0]):
+            v = a[i, p]
+            for q in range(b.shape[1]):
+                out[i, q] += v * b[p, q]
+    return out
+
+
 @nb.njit(cache=True)
 def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out):
     """One row of the encoder (module docstring) into out (E,)."""
@@ -163,12 +175,7 @@ def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, 
             x[k] = a[:e]
             k += 1
     m = 1 + n
-    u = np.zeros((m, e), np.float32)  # X W_a
-    for i in range(m):
-        for p in range(e):
-            xp = x[i, p]
-            for q in range(e):
-                u[i, q] += xp * w_a[p, q]
+    u = _matmul(x, w_a, m)  # X W_a
     attn = np.empty((m, m), np.float32)
     for i in range(m):
         top = -np.inf
@@ -189,20 +196,8 @@ def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, 
     layers = w_gcn.shape[0]
     for layer in range(layers):
         rows = 1 if layer == layers - 1 else m  # the readout needs the robot node of the last layer only
-        ah = np.zeros((rows, e), np.float32)  # A H
+        nh = _matmul(_matmul(attn, h, rows), w_gcn[layer], rows)  # (A H) W_l
         for i in range(rows):
-            for j in range(m):
-                aij = attn[i, j]
-                for q in range(e):
-                    ah[i, q] += aij * h[j, q]
-        nh = np.empty((rows, e), np.float32)
-        for i in range(rows):
-            for q in range(e):
-                nh[i, q] = np.float32(0.0)
-            for p in range(e):
-                v = ah[i, p]
-                for q in range(e):
-                    nh[i, q] += v * w_gcn[layer, p, q]
             for q in range(e):
                 nh[i, q] = max(nh[i, q], np.float32(0.0)) + h[i, q]
         h = nh
