@@ -1,4 +1,5 @@
-"""The unguided reverse chain for a few robots as one compiled loop (numba), for one-robot latency.
+"""The unguided reverse chain as one compiled loop (numba), each row on its own: one-robot latency, and
+evaluation's row-exact path at every batch size (`colson.nets.compiled`).
 
 At B = 1 the torch chain is dispatch-bound: about seven ops per step, each costing more in dispatch than in
 arithmetic, 700 in all for T = 100. This kernel runs the same fused step as `BoundNoiseNet.fused_step`,
@@ -7,8 +8,9 @@ arithmetic, 700 in all for T = 100. This kernel runs the same fused step as `Bou
     x   <- clip(fast_x[j] x + fast_eps[j] (h_L W_out) + z_j, -1, 1)      (z_j: scaled noise plus offsets[j])
 
 for all steps in one call, in float32 like the torch path. Results equal the torch chain to float32 rounding
-(summation order differs); tests/nets/test_chain_kernel.py holds the torch path as its oracle. With more rows
-the BLAS-backed torch path catches up (`CHAIN_KERNEL_MAX_BATCH`).
+(summation order differs); tests/nets/test_chain_kernel.py holds the torch path as its oracle. Training's
+batched sampling hands it only batches up to `CHAIN_KERNEL_MAX_BATCH`: with more rows the BLAS-backed torch path
+is faster, but rounds a row by its batch.
 """
 
 from __future__ import annotations
