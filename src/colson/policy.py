@@ -6,13 +6,16 @@ a full training checkpoint such as last.safetensors). The checkpoint's training 
 `DiffusionPolicy` (qsm, qsm-a, dipo), `BestOfNPolicy` (qvpo: a diffusion policy that acts by its critics) or
 `GaussianPolicy` (awac, awr, bc, qvwr, cawr).
 
+`act` takes a `colson.sim.state.Observation`, or the Gymnasium observation of colson.envs (the single env's
+dict, returning (2,), or the vector env's batched dict, returning (B, 2)).
+
 Guidance terms are (cost_fn, weight) pairs; cost_fn(x0_hat, k) gets x0_hat (B, 2) in action units, so the
 velocity it stands for is `policy.v_pref * x0_hat` (m/s), and returns a (B,) cost that the sampler lowers.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +96,20 @@ def _finite_action(v: np.ndarray, name: str) -> np.ndarray:
         raise RuntimeError(f"non-finite action {v[row].tolist()} from policy {name} (row {row}) for finite inputs; "
                            f"its network weights may hold NaN or inf")
     return v
+
+
+def _as_observation(obs) -> tuple[Observation, bool]:
+    """`obs` as an `Observation`, and whether it was one unbatched Gymnasium observation (then `act` returns (2,)).
+
+    A Gymnasium observation of colson.envs (a dict of robot, humans and mask, with or without the vector env's
+    batch axis) goes through `colson.envs.observation_from_gym`, without its info: robot_pos is zeros and there
+    is no wall point or target, which acting needs none of. To guide, pass `observation_from_gym(obs, info)`.
+    """
+    if isinstance(obs, Mapping):
+        from colson.envs import observation_from_gym  # gymnasium is loaded only for its observations
+
+        return observation_from_gym(obs), np.ndim(obs["robot"]) == 1
+    return obs, False
 
 
 def check_observation(obs: Observation, name: str = "obs") -> None:
@@ -225,13 +242,14 @@ class DiffusionPolicy(_TrainedPolicy):
         noise_scale = cfg.dipo.eval_noise_scale if cfg.algo == "dipo" else 1.0
         return cls(actor, cfg, seed=seed, name=name, noise_scale=noise_scale)
 
-    def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
+    def act(self, obs: Observation | Mapping, guidance: Sequence[GuidanceTerm] | None = None,
             deterministic: bool = True, noise: torch.Tensor | None = None, sampler=sample,
             row_exact: bool = True) -> np.ndarray:
         """Velocities for a batch of observations with the full T-step chain.
 
         Args:
-            obs: batched observation (any number of pedestrian slots; masked slots are ignored).
+            obs: batched observation (any number of pedestrian slots; masked slots are ignored), or a Gymnasium
+                observation of colson.envs: the single env's dict, or the vector env's batched one.
             guidance: optional (cost_fn, weight) terms (see the module docstring).
             deterministic: True leaves out the training-time exploration noise; the chain's own noise is drawn
                 from this policy's generator (see `reseed`).
@@ -241,8 +259,9 @@ class DiffusionPolicy(_TrainedPolicy):
                 depend on the rows beside it; False runs torch's batched products (the oracle).
 
         Returns:
-            (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref.
+            (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref; (2,) for a single env's dict.
         """
+        obs, single = _as_observation(obs)
         t = self._inputs(obs)
         # Guided sampling differentiates through the chain, which inference tensors cannot do.
         with torch.no_grad() if guidance else torch.inference_mode():
@@ -251,7 +270,8 @@ class DiffusionPolicy(_TrainedPolicy):
                                   row_exact=row_exact)
             if not deterministic and self.exploration_std > 0:
                 a = (a + self.exploration_std * torch.randn(a.shape, generator=self.generator)).clamp(-1, 1)
-        return _finite_action(action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref), self.name)
+        v = _finite_action(action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref), self.name)
+        return v[0] if single else v
 
 
 class GaussianPolicy(_TrainedPolicy):
@@ -264,20 +284,22 @@ class GaussianPolicy(_TrainedPolicy):
     def reseed(self, seed: int) -> None:
         """Nothing is drawn at evaluation."""
 
-    def act(self, obs: Observation, guidance=None, deterministic: bool = True, noise=None, sampler=None,
+    def act(self, obs: Observation | Mapping, guidance=None, deterministic: bool = True, noise=None, sampler=None,
             row_exact: bool = True) -> np.ndarray:
-        """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref, from the mean action (row_exact: see
-        `DiffusionPolicy.act`)."""
+        """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref, from the mean action ((2,) for a single
+        env's dict; obs and row_exact: see `DiffusionPolicy.act`)."""
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only; {self.name} is a Gaussian policy "
                              f"({self.config.algo})")
+        obs, single = _as_observation(obs)
         t = self._inputs(obs)
         if row_exact:
             a = np.clip(gaussian_mean_rows(self.actor, t.robot.numpy(), t.humans.numpy(), t.mask.numpy()), -1, 1)
-            return _finite_action(action_to_velocity(a.astype(np.float64), self.v_pref), self.name)
-        with torch.inference_mode():
-            a = self.actor.mean(t.robot, t.humans, t.mask).clamp(-1.0, 1.0)  # a no-op for tanh means
-        return _finite_action(action_to_velocity(a.numpy().astype(np.float64), self.v_pref), self.name)
+        else:
+            with torch.inference_mode():
+                a = self.actor.mean(t.robot, t.humans, t.mask).clamp(-1.0, 1.0).numpy()  # a no-op for tanh means
+        v = _finite_action(action_to_velocity(a.astype(np.float64), self.v_pref), self.name)
+        return v[0] if single else v
 
 
 class BestOfNPolicy(DiffusionPolicy):
@@ -293,28 +315,31 @@ class BestOfNPolicy(DiffusionPolicy):
         self.critic = critic.eval().requires_grad_(False)
         self.samples = int(config.qvpo.eval_samples)
 
-    def act(self, obs: Observation, guidance: Sequence[GuidanceTerm] | None = None,
+    def act(self, obs: Observation | Mapping, guidance: Sequence[GuidanceTerm] | None = None,
             deterministic: bool = True, noise: torch.Tensor | None = None, sampler=None,
             row_exact: bool = True) -> np.ndarray:
         """(B, 2) float64 world-frame velocities (m/s), |v| <= v_pref: the best of `samples` chains by min Q
-        (ties to the first chain; row_exact: see `DiffusionPolicy.act`)."""
+        (ties to the first chain; (2,) for a single env's dict; obs and row_exact: see `DiffusionPolicy.act`)."""
         if guidance:
             raise ValueError(f"guidance is not available for {self.name} ({self.config.algo}), whose action is the "
                              f"best of several chains by Q")
+        obs, single = _as_observation(obs)
         t = self._inputs(obs)
         if not row_exact:
             with torch.inference_mode():
-                a = best_of_n(self.actor, self.critic, t, self.samples, generator=self.generator, noise=noise)
-            return _finite_action(action_to_velocity(a.numpy().astype(np.float64), self.v_pref), self.name)
-        n, b = self.samples, obs.batch_size
-        with torch.inference_mode():
-            a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise, repeats=n,
-                                  noise_scale=self.noise_scale, row_exact=True).numpy()  # (B n, A)
-        inputs = (t.robot.numpy(), t.humans.numpy(), t.mask.numpy())
-        q = np.minimum(critic_rows(self.critic.q1, *inputs, a, repeats=n),
-                       critic_rows(self.critic.q2, *inputs, a, repeats=n)).reshape(b, n)
-        best = a.reshape(b, n, -1)[np.arange(b), q.argmax(axis=1)]  # (B, A)
-        return _finite_action(action_to_velocity(best.astype(np.float64), self.v_pref), self.name)
+                best = best_of_n(self.actor, self.critic, t, self.samples, generator=self.generator,
+                                 noise=noise).numpy()
+        else:
+            n, b = self.samples, obs.batch_size
+            with torch.inference_mode():
+                a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise, repeats=n,
+                                      noise_scale=self.noise_scale, row_exact=True).numpy()  # (B n, A)
+            inputs = (t.robot.numpy(), t.humans.numpy(), t.mask.numpy())
+            q = np.minimum(critic_rows(self.critic.q1, *inputs, a, repeats=n),
+                           critic_rows(self.critic.q2, *inputs, a, repeats=n)).reshape(b, n)
+            best = a.reshape(b, n, -1)[np.arange(b), q.argmax(axis=1)]  # (B, A)
+        v = _finite_action(action_to_velocity(best.astype(np.float64), self.v_pref), self.name)
+        return v[0] if single else v
 
 
 def policy_from_checkpoint(path: str | Path, seed: int = 0, name: str | None = None):
