@@ -1,6 +1,7 @@
 import json
 from pathlib import Path
 
+import pytest
 from click.testing import CliRunner
 
 from colson.cli import main
@@ -234,3 +235,86 @@ def test_misleading_messages_name_the_option_the_user_gave(tmp_path):
                      f"got --scenario {scenario}")
     _refused(["render", "--policy", "orca", "--corridor-offset", "0", "--out", png], "applies only")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_bare_guidance_term_takes_the_policys_tuned_weight(tmp_path):
+    from colson import api
+
+    assert api.guidance_weights("qsm-a") == {"wall": 300.0, "companion": 60.0}  # its sidecar's guidance_weights
+    assert api.guidance_weights("qsm") == {} and api.guidance_weights("orca") == {}
+    assert api.fill_guidance_weights(("wall", "companion:5"), "qsm-a") == ("wall:300", "companion:5")
+    results = []
+    for term in ("wall", "wall:300"):
+        out = tmp_path / f"{term.replace(':', '-')}.json"
+        res = CliRunner().invoke(main, ["eval", "--scenario", "corridor", "--guidance", term, "--episodes", "2",
+                                        "--json", str(out), "--no-progress"])
+        assert res.exit_code == 0, res.output
+        results.append(json.loads(out.read_text()))
+    bare, explicit = results
+    assert bare["config"]["guidance"] == explicit["config"]["guidance"] == "wall:300"  # recorded as it ran
+    assert bare["records"] == explicit["records"]
+
+
+def test_options_that_cannot_apply_are_refused_before_any_episode(tmp_path):
+    png = str(tmp_path / "x.png")
+    _refused(["eval", "--policy", "qsm", "--scenario", "corridor", "--guidance", "wall", "--episodes", "1"],
+             "guidance 'wall' has no weight and policy 'qsm' carries no tuned wall weight", "wall:WEIGHT")
+    _refused(["render", "--policy", "qsm", "--scenario", "companion", "--guidance", "companion", "--out", png],
+             "no tuned companion weight", "companion:WEIGHT")
+    for scenario in ("circle_crossing", "square_crossing", "companion"):
+        _refused(["eval", "--scenario", scenario, "--guidance", "wall:300", "--episodes", "1"],
+                 f"guidance wall needs walls, which only the corridor and corridor_companion scenarios have; got "
+                 f"scenario {scenario}")
+    for scenario in ("circle_crossing", "square_crossing", "corridor"):
+        _refused(["eval", "--scenario", scenario, "--guidance", "companion", "--episodes", "1"],
+                 "guidance companion needs a companion target", f"got scenario {scenario}")
+    _refused(["render", "--guidance", "wall", "--out", png], "guidance wall needs walls")
+    _refused(["eval", "--kinematics", "unicycle", "--episodes", "1"],
+             "kinematics must be holonomic for 'qsm-a', which was trained with it", "got unicycle")
+    _refused(["render", "--policy", "qsm", "--kinematics", "unicycle", "--out", png], "kinematics must be holonomic")
+    assert list(tmp_path.iterdir()) == []
+    res = CliRunner().invoke(main, ["eval", "--policy", "orca", "--kinematics", "unicycle", "--episodes", "1",
+                                    "--no-progress"])  # a rollout policy drives either robot
+    assert res.exit_code == 0, res.output
+
+
+def test_device_option(monkeypatch):
+    import torch
+
+    from colson import api
+
+    for cmd in (["eval", "--policy", "orca", "--episodes", "1"], ["run", "--episodes", "1"], ["train"]):
+        r = CliRunner().invoke(main, [*cmd, "--device", "gpu"])
+        assert r.exit_code != 0 and all(d in r.output for d in ("cpu", "cuda", "auto")), r.output
+        if not torch.cuda.is_available():
+            _refused([*cmd, "--device", "cuda"], "--device (device) must be cpu or auto here",
+                     "sees no CUDA device", "got 'cuda'")
+    res = CliRunner().invoke(main, ["eval", "--policy", "orca", "--episodes", "1", "--device", "auto",
+                                    "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert api.resolve_device("cpu", "train") == "cpu"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)  # as on a machine with a GPU
+    for command in ("eval", "run", "train"):
+        assert api.resolve_device("auto", command) == "cpu"  # CUDA_COMMANDS is empty for now
+        with pytest.raises(ValueError, match=f"device must be cpu or auto for colson {command}, which runs on the "
+                                             f"CPU only"):
+            api.resolve_device("cuda", command)
+    help_ = CliRunner().invoke(main, ["eval", "--help"]).output
+    assert "--device" in help_ and "on the CPU" in help_
+
+
+def test_result_files_honour_the_umask(tmp_path):
+    import os
+
+    for mask in (0o027, 0o002):
+        old = os.umask(mask)
+        try:
+            out = tmp_path / f"m{mask:o}"
+            res = CliRunner().invoke(main, ["eval", "--policy", "orca", "--episodes", "1", "--no-progress", "--json",
+                                            str(out / "r.json"), "--csv", str(out / "r.csv"), "--render",
+                                            str(out / "r.png")])
+            assert res.exit_code == 0, res.output
+        finally:
+            os.umask(old)
+        for name in ("r.json", "r.csv", "r.png"):
+            assert (out / name).stat().st_mode & 0o777 == 0o666 & ~mask, (name, oct(mask))

@@ -251,7 +251,7 @@ def test_without_ray_the_error_names_the_extra_and_local(tmp_path, monkeypatch):
     spec = tmp_path / "two.json"
     spec.write_text(json.dumps(TWO_ORCA_CELLS))
     res = CliRunner().invoke(main, ["grid", str(spec), "--out", str(tmp_path / "o")])
-    assert res.exit_code != 0 and "colson[grid]" in res.output
+    assert res.exit_code != 0 and "colson-nav[grid]" in res.output
 
 
 def test_ray_grid_matches_the_local_run(tmp_path):

@@ -16,8 +16,9 @@ from safetensors.torch import load_file
 
 import colson
 from colson import api, training
+from colson import checkpoint as ckpt
 from colson.algos.qsm import QSMConfig
-from colson.config import TrainConfig, to_yaml
+from colson.config import TrainConfig, to_dict, to_yaml
 from colson.io import folder_lock
 from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
@@ -73,11 +74,16 @@ def _assert_same_final_state(a: Path, b: Path):
         assert ma["loop"][k] == mb["loop"][k], k
 
 
-def _start(out: Path) -> subprocess.Popen:
+def _start(out: Path, via: str = "library") -> subprocess.Popen:
+    """TINY in a child process: through `training.train` ("library") or `colson train` ("cli")."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "tiny.yaml").write_text(to_yaml(TINY))
     src = str(Path(colson.__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    if via == "cli":
+        return subprocess.Popen([sys.executable, "-m", "colson.cli", "train", "--config", str(out / "tiny.yaml"),
+                                 "--out", str(out / "run"), "--no-progress"], env=env, stdout=subprocess.PIPE,
+                                text=True)
     code = ("import sys; from pathlib import Path; from colson import training; from colson.config import "
             "from_yaml, TrainConfig; out = Path(sys.argv[1]); "
             "training.train(from_yaml(out / 'tiny.yaml', TrainConfig), out / 'run', progress=False)")
@@ -99,21 +105,84 @@ def _wait_for_checkpoint(proc, run: Path, timeout=60.0):
     raise AssertionError("no checkpoint appeared")
 
 
-def test_resume_after_sigterm_continues_the_same_run(reference_run, tmp_path):
-    """SIGTERM checkpoints and returns; tests/test_resume_kill.py kills with SIGKILL at any moment."""
-    proc = _start(tmp_path)
+@pytest.mark.parametrize("via,sig,code", [("library", signal.SIGTERM, 0), ("cli", signal.SIGTERM, 143),
+                                           ("cli", signal.SIGINT, 130)])
+def test_resume_after_a_signal_continues_the_same_run(reference_run, tmp_path, via, sig, code):
+    """SIGINT/SIGTERM checkpoints, then `training.train` returns and `colson train` exits 128 + the signal;
+    tests/test_resume_kill.py kills with SIGKILL at any moment."""
+    proc = _start(tmp_path, via)
     run = tmp_path / "run"
     _wait_for_checkpoint(proc, run)
-    proc.send_signal(signal.SIGTERM)
-    proc.wait(timeout=60)
+    proc.send_signal(sig)
+    out, _ = proc.communicate(timeout=60)
     meta = json.loads((run / "last.json").read_text())
     assert meta["loop"]["episodes"] < TINY.num_episodes, "the run finished before it could be interrupted"
-    assert proc.returncode == 0  # checkpointed and returned
+    assert proc.returncode == code  # checkpointed, then returned (library) or exited as signalled (CLI)
+    if via == "cli":
+        assert f"run folder: {run} (interrupted, resume with --resume)" in out
     training.train(training.load_run_config(run), run, resume=True, progress=False)
     _assert_same_final_state(reference_run[0], run)
     rows = _rows(run / "progress.csv")
     episodes = [int(r["episodes"]) for r in rows]
     assert episodes == sorted(set(episodes))  # rows after the checkpoint were replaced, not duplicated
+    assert len(_tb(run).Tensors("config/text_summary")) == 1  # the config is logged once per run, not per resume
+
+
+def test_interrupted_library_run_raises_when_asked(tmp_path, monkeypatch):
+    """raise_on_signal turns the interrupted return into TrainingInterrupted, after the checkpoint is written."""
+    real = training._Signals.__enter__
+
+    def signalled_at_once(self):  # as if SIGTERM arrived during the first env step
+        real(self)
+        self.received = signal.SIGTERM
+        return self
+
+    monkeypatch.setattr(training._Signals, "__enter__", signalled_at_once)
+    with pytest.raises(training.TrainingInterrupted) as stop:
+        training.train(TINY, tmp_path / "run", progress=False, raise_on_signal=True)
+    assert stop.value.path == tmp_path / "run" / "last.safetensors" and stop.value.path.is_file()
+    assert stop.value.exit_code == 143 and "SIGTERM" in str(stop.value)
+    monkeypatch.undo()
+    assert training.train(training.load_run_config(tmp_path / "run"), tmp_path / "run", resume=True,
+                          progress=False) == tmp_path / "run" / "best.safetensors"  # the run goes on
+
+
+def _tb(run: Path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run / "tb"), size_guidance={"tensors": 0, "scalars": 0})
+    events.Reload()
+    return events
+
+
+def test_tensorboard_gets_the_config_as_text_and_hparams(reference_run):
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    events = _tb(reference_run[0])
+    (text,) = events.Tensors("config/text_summary")
+    assert text.step == 0
+    logged = text.tensor_proto.string_val[0].decode()
+    assert "    algo: qsm-a\n" in logged and "    num_episodes: 40\n" in logged  # YAML as a Markdown code block
+    content = events.PluginTagToContent("hparams")
+    start = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/session_start_info"])
+    hp = start.session_start_info.hparams
+    assert hp["algo"].string_value == "qsm-a" and hp["num_episodes"].number_value == 40
+    assert hp["qsm.actor_lr"].number_value == pytest.approx(TINY.qsm.actor_lr)
+    assert hp["qsm.denoiser.hidden"].string_value == "[32, 32]" and hp["sim.num_humans"].number_value == 5
+    assert set(hp) == set(training.flat_hparams(to_dict(TINY)))
+    experiment = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"]).experiment
+    assert {m.name.tag for m in experiment.metric_infos} == set(training.HPARAM_METRICS)
+    assert set(training.HPARAM_METRICS) <= set(events.Tags()["scalars"])  # each names a logged scalar
+    assert [p.name for p in (reference_run[0] / "tb").iterdir() if p.is_dir()] == []  # no add_hparams sub-run
+
+
+def test_run_files_honour_the_umask(reference_run):
+    umask = os.umask(0)
+    os.umask(umask)
+    out = reference_run[0]
+    for name in ("config.yaml", "last.safetensors", "last.json", "last.replay.npz", "best.safetensors",
+                 "best.json", "progress.csv", "val.csv"):
+        assert (out / name).stat().st_mode & 0o777 == 0o666 & ~umask, name  # mkstemp alone gave 0o600
 
 
 def test_resume_refuses_a_config_changed_since_the_checkpoint(reference_run, tmp_path):
@@ -144,6 +213,32 @@ def test_without_timeout_bootstrap_time_limit_ends_are_stored_as_terminal(refere
         assert np.all(term[trunc] != bootstraps)
     with pytest.raises(ValueError, match="bootstrap_timeouts must be true or false"):
         dataclasses.replace(TINY, bootstrap_timeouts="no")
+
+
+def test_a_checkpoint_without_tuned_weights_needs_a_weight_on_each_term(reference_run, tmp_path):
+    best = reference_run[1]
+    assert api.guidance_weights(str(best)) == {}
+    with pytest.raises(ValueError, match=r"guidance 'wall' has no weight and policy '.*best.safetensors' carries no "
+                                         r"tuned wall weight .* give the weight as wall:WEIGHT"):
+        api.make_policy(str(best), ("wall",))
+    assert api.make_policy(str(best), ("wall:30",)).terms == (("wall", 30.0),)
+    for name in ("best.safetensors", "best.json"):
+        shutil.copy(reference_run[0] / name, tmp_path / name)
+    side = tmp_path / "best.json"
+    meta = json.loads(side.read_text())
+    side.write_text(json.dumps({**meta, "guidance_weights": {"wall": 25}}))
+    assert api.make_policy(str(tmp_path / "best.safetensors"), ("wall", "wall:2")).terms == (("wall", 25.0),
+                                                                                            ("wall", 2.0))
+    for bad in ({"wall": -1}, {"walls": 1}, {"wall": True}, [300]):
+        side.write_text(json.dumps({**meta, "guidance_weights": bad}))
+        with pytest.raises(ckpt.CheckpointError, match="guidance_weights must map guidance names"):
+            api.make_policy(str(tmp_path / "best.safetensors"), ("wall",))
+
+
+def test_training_runs_on_the_cpu_only_for_now(tmp_path):
+    with pytest.raises(ValueError, match="device must be 'cpu'"):
+        training.train(TINY, tmp_path / "run", progress=False, device="cuda")
+    assert not (tmp_path / "run").exists()
 
 
 def test_refuses_to_overwrite_a_run(reference_run):

@@ -24,12 +24,22 @@ from colson.eval.records import EpisodeRecord
 from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
 from colson.guidance import GUIDED_SAMPLERS, check_samples
 from colson.io import atomic_write_json, atomic_write_text
-from colson.sim.state import MAX_SEED, SPLIT_SIZE, SPLITS, SimParams
+from colson.sim.state import HALLWAY_SCENARIOS, MAX_SEED, SPLIT_SIZE, SPLITS, TARGET_SCENARIOS, SimParams
 
 BUILTIN_POLICIES = {"orca": OrcaRobot, "constant_velocity": ConstantVelocityRobot}
 DEFAULT_POLICY = "qsm-a"
 DEFAULT_ALGO = "qsm-a"
 """What `colson train` trains without --algo or --config."""
+DEVICES = ("cpu", "cuda", "auto")
+"""What --device takes (`resolve_device`)."""
+CUDA_COMMANDS: tuple[str, ...] = ()
+"""Commands whose work can run on a CUDA device. None yet: evaluation acts through the row-exact compiled
+networks (numba, CPU), and the learners hand their actions to numpy and draw their noise from CPU generators."""
+GUIDANCE_WEIGHTS_KEY = "guidance_weights"
+"""Sidecar key of a policy's tuned guidance weights, {name: weight} (chosen on the val split), which a guidance
+term without a weight takes (`guidance_weights`, `fill_guidance_weights`)."""
+EXAMPLE_WEIGHTS = {"wall": 300.0, "companion": 60.0}
+"""The shipped QSM-A's tuned weights, quoted in error messages."""
 
 
 @dataclass
@@ -49,7 +59,8 @@ class EvalSpec:
     seed: int = 0
     """Seeds the policy's sampling noise, per case."""
     guidance: tuple[str, ...] = ()
-    """Guidance terms NAME[:WEIGHT], e.g. wall:1.0 companion:0.5 (diffusion policies only)."""
+    """Guidance terms NAME[:WEIGHT], e.g. wall:300 companion:60 (diffusion policies only); a bare NAME takes the
+    policy's tuned weight (`guidance_weights`), and is refused for a policy without one."""
     workers: int = 1
     """Worker processes; outcomes equal one worker's (continuous metrics to float32 rounding)."""
     batch_size: int = 256
@@ -121,8 +132,20 @@ def check_guidance_samples(samples, guidance) -> None:
                          f"{samples} without one")
 
 
-def parse_guidance(terms) -> list[tuple[str, float]]:
-    """'wall:2' -> ('wall', 2.0); a bare name takes weight 1."""
+def parse_guidance(terms, weights: dict[str, float] | None = None,
+                   policy: str | None = None) -> list[tuple[str, float | None]]:
+    """'wall:2' -> ('wall', 2.0); a bare 'wall' takes weights['wall'], the policy's tuned weight.
+
+    Args:
+        terms: NAME[:WEIGHT] strings.
+        weights: the policy's tuned weights (`guidance_weights`); None checks the terms' form only, and a bare
+            name then comes back with weight None (left to the policy).
+        policy: names the policy in the error for a bare name it has no weight for.
+
+    Raises:
+        ValueError: an unknown name, a weight that is not a finite number >= 0, or (with `weights`) a bare name
+            that `weights` lacks, asking for NAME:WEIGHT.
+    """
     from colson.guidance import GUIDANCE_NAMES
 
     out = []
@@ -131,8 +154,16 @@ def parse_guidance(terms) -> list[tuple[str, float]]:
         if name not in GUIDANCE_NAMES:
             raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)} (optionally NAME:WEIGHT); "
                              f"got {term!r}")
+        if not colon:
+            if weights is not None and name not in weights:
+                whose = f"policy {policy!r}" if policy else "the policy"
+                raise ValueError(f"guidance {term!r} has no weight and {whose} carries no tuned {name} weight "
+                                 f"(its sidecar's {GUIDANCE_WEIGHTS_KEY}); give the weight as {name}:WEIGHT, "
+                                 f"e.g. {name}:{_number_text(EXAMPLE_WEIGHTS[name])}")
+            out.append((name, None if weights is None else float(weights[name])))
+            continue
         try:
-            w = float(weight) if colon else 1.0  # 'wall:' (nothing after the colon) is an error, not weight 1
+            w = float(weight)  # 'wall:' (nothing after the colon) is an error, not a default
         except ValueError:
             raise ValueError(f"guidance weight must be a number, as in {name}:1.5; got {term!r}") from None
         if not (math.isfinite(w) and w >= 0):
@@ -141,10 +172,119 @@ def parse_guidance(terms) -> list[tuple[str, float]]:
     return out
 
 
+def _policy_file(policy: str) -> Path | None:
+    """The checkpoint a policy name or path stands for (None for a rollout policy or nothing there)."""
+    if policy in BUILTIN_POLICIES:
+        return None
+    from colson.pretrained import PRETRAINED_DIR, SHIPPED
+
+    path = PRETRAINED_DIR / SHIPPED[policy] if policy in SHIPPED else Path(policy)
+    return path if path.suffix == ".safetensors" and path.is_file() else None
+
+
+def guidance_weights(policy: str) -> dict[str, float]:
+    """The tuned guidance weights a policy carries in its checkpoint's sidecar (key GUIDANCE_WEIGHTS_KEY), which a
+    bare guidance term takes: {} for a policy without them, a rollout policy or a path with no checkpoint.
+
+    Raises:
+        colson.checkpoint.CheckpointError: the sidecar's entry is not {name: finite number >= 0}.
+    """
+    import json
+
+    from colson.checkpoint import CheckpointError, sidecar_path
+    from colson.guidance import GUIDANCE_NAMES
+
+    path = _policy_file(policy)
+    if path is None or not sidecar_path(path).is_file():
+        return {}  # load_policy names what is missing
+    try:
+        meta = json.loads(sidecar_path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}  # load_policy refuses the file
+    found = meta.get(GUIDANCE_WEIGHTS_KEY, {}) if isinstance(meta, dict) else {}
+    ok = isinstance(found, dict) and all(
+        k in GUIDANCE_NAMES and not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+        and v >= 0 for k, v in found.items())
+    if not ok:
+        raise CheckpointError(f"{sidecar_path(path)}: {GUIDANCE_WEIGHTS_KEY} must map guidance names "
+                              f"({', '.join(GUIDANCE_NAMES)}) to finite numbers >= 0; got {found!r}")
+    return {k: float(v) for k, v in found.items()}
+
+
+def fill_guidance_weights(terms, policy: str) -> tuple[str, ...]:
+    """The terms with each bare NAME given the policy's tuned weight ('wall' -> 'wall:300' for qsm-a); terms with
+    a weight stay as written. Raises ValueError for a bare name the policy has no weight for."""
+    terms = tuple(str(t) for t in terms)
+    if all(":" in t for t in terms):
+        return terms
+    parsed = parse_guidance(terms, guidance_weights(policy), policy)
+    return tuple(t if ":" in t else f"{name}:{_number_text(w)}" for t, (name, w) in zip(terms, parsed))
+
+
+def _number_text(x: float) -> str:
+    """Shortest text that reads back as x: 300.0 -> '300', 0.1 -> '0.1'."""
+    short = f"{x:g}"
+    return short if float(short) == x else repr(x)
+
+
+def check_guidance_applies(terms, sim: SimParams) -> None:
+    """Refuse guidance the scenario gives nothing to act on: wall guidance without walls (only the corridor
+    scenarios have them), companion guidance without a companion target. A weight of 0 (off) passes."""
+    for name, weight in parse_guidance(terms):
+        if weight == 0:
+            continue
+        if name == "wall" and sim.scenario not in HALLWAY_SCENARIOS:
+            raise ValueError(f"guidance wall needs walls, which only the {' and '.join(HALLWAY_SCENARIOS)} "
+                             f"scenarios have; got scenario {sim.scenario}")
+        if name == "companion" and sim.scenario not in TARGET_SCENARIOS:
+            raise ValueError(f"guidance companion needs a companion target, which only the "
+                             f"{' and '.join(TARGET_SCENARIOS)} scenarios have; got scenario {sim.scenario}")
+
+
+def check_kinematics(robot, sim: SimParams) -> None:
+    """Refuse to run a trained policy under other kinematics than it was trained with (its training config's
+    sim.kinematics): a holonomic policy's velocities are not unicycle commands. Rollout policies take either."""
+    trained = getattr(getattr(robot, "policy", None), "config", None)
+    if trained is None:
+        return
+    if trained.sim.kinematics != sim.kinematics:
+        raise ValueError(f"kinematics must be {trained.sim.kinematics} for {getattr(robot, 'name', 'the policy')!r}, "
+                         f"which was trained with it: its velocities are not {sim.kinematics} commands; got "
+                         f"{sim.kinematics}")
+
+
+def resolve_device(device: str, command: str) -> str:
+    """The torch device a command runs on: cpu, cuda, or auto (cuda where CUDA is available and the command can
+    use it, else cpu).
+
+    Raises:
+        ValueError: an unknown device; cuda where torch sees no CUDA device; cuda for a command that runs on the
+            CPU only (all of them for now, see CUDA_COMMANDS).
+    """
+    if device not in DEVICES:
+        raise ValueError(f"device must be one of {', '.join(DEVICES)}; got {device!r}")
+    if device == "cpu" or (device == "auto" and command not in CUDA_COMMANDS):
+        return "cpu"
+    import torch
+
+    available = torch.cuda.is_available()
+    if device == "auto":
+        return "cuda" if available else "cpu"
+    if not available:
+        raise ValueError(f"device must be cpu or auto here: torch {torch.__version__} sees no CUDA device (a CPU "
+                         f"build of torch, or no GPU or driver); got 'cuda'")
+    if command not in CUDA_COMMANDS:
+        why = ("it acts through the row-exact compiled networks, which run on the CPU" if command in ("eval", "run")
+               else "its learners act and draw their noise on the CPU")
+        raise ValueError(f"device must be cpu or auto for colson {command}, which runs on the CPU only ({why}); "
+                         f"got 'cuda'")
+    return "cuda"
+
+
 def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 1,
                 guided_sampler: str = "compiled", guidance_samples: int = 1):
     """Build a robot policy for rollouts from a name or a checkpoint path (guided_sampler and guidance_samples:
-    see EvalSpec)."""
+    see EvalSpec). A guidance term without a weight takes the policy's tuned one (`fill_guidance_weights`)."""
     if name in BUILTIN_POLICIES:
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only, not to {name!r}")
@@ -168,15 +308,26 @@ def make_policy(name: str, guidance: tuple[str, ...] = (), torch_threads: int = 
     if isinstance(policy, BestOfNPolicy) and guidance:
         raise ValueError(f"guidance is not available for {name!r} ({policy.config.algo}), whose action is the best "
                          f"of several chains by Q")
-    return GuidedDiffusionRobot(policy, parse_guidance(guidance), name=name, sampler=guided_sampler,
-                                samples=guidance_samples)
+    terms = parse_guidance(fill_guidance_weights(guidance, name))
+    return GuidedDiffusionRobot(policy, terms, name=name, sampler=guided_sampler, samples=guidance_samples)
 
 
 def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[EpisodeRecord]]:
-    """Run an evaluation; returns (result object as written to JSON, episode records)."""
-    factory = functools.partial(make_policy, spec.policy, tuple(spec.guidance), spec.torch_threads,
+    """Run an evaluation; returns (result object as written to JSON, episode records).
+
+    Refused before any episode (ValueError): guidance the scenario cannot apply (`check_guidance_applies`), a bare
+    guidance term the policy has no tuned weight for, other kinematics than the policy was trained with. The
+    result records the guidance with the weights it ran with ('wall' as 'wall:300').
+    """
+    # fail early, in this process: a bad policy name or checkpoint, guidance it takes no weight for, or that cannot
+    # apply here
+    robot = make_policy(spec.policy, tuple(spec.guidance), spec.torch_threads, spec.guided_sampler,
+                        spec.guidance_samples)
+    check_guidance_applies(spec.guidance, spec.sim)
+    check_kinematics(robot, spec.sim)
+    guidance = fill_guidance_weights(spec.guidance, spec.policy) if spec.guidance else ()
+    factory = functools.partial(make_policy, spec.policy, guidance, spec.torch_threads,
                                 spec.guided_sampler, spec.guidance_samples)
-    robot = factory()  # fail early, in this process, on a bad policy name or checkpoint
     train_seed = spec.train_seed
     if train_seed is None and hasattr(robot, "policy"):  # a trained policy knows its own training seed
         train_seed = robot.policy.config.seed
@@ -195,7 +346,7 @@ def evaluate(spec: EvalSpec, progress: bool = False) -> tuple[dict, list[Episode
     metrics["config"] = {
         "policy": spec.policy, "method": spec.method or spec.policy, "seed": train_seed,
         "human_model": spec.sim.human_model, "visible": spec.sim.robot_visible, "humans": spec.sim.num_humans,
-        "scenario": spec.sim.scenario, "guidance": " ".join(spec.guidance) or None,
+        "scenario": spec.sim.scenario, "guidance": " ".join(guidance) or None,
         **({"guided_sampler": spec.guided_sampler, "guidance_samples": spec.guidance_samples} if spec.guidance
            else {}), "episodes": spec.episodes,
         "first_case": spec.first_case, "split": spec.split, "eval_seed": spec.seed,
@@ -392,22 +543,26 @@ def render(policy: str, sim: SimParams, case: int, guidance: tuple[str, ...], co
         raise ValueError(f"guided_sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {guided_sampler!r}")
     check_guidance_samples(guidance_samples, guidance)
     out = check_output_path(out, "out", STILL_SUFFIXES if compare else STILL_SUFFIXES + ANIMATION_SUFFIXES)
+    if compare and not guidance:
+        raise ValueError("--compare needs at least one --guidance term")
+    guided = make_policy(policy, tuple(guidance), guided_sampler=guided_sampler, guidance_samples=guidance_samples)
+    check_guidance_applies(guidance, sim)
+    check_kinematics(guided, sim)
+    guidance = fill_guidance_weights(guidance, policy) if guidance else ()
 
-    def play(terms):
-        robot = make_policy(policy, terms, guided_sampler=guided_sampler, guidance_samples=guidance_samples)
+    def play(robot):
         return run_episodes(robot, sim, [case], seed=seed)[0]
 
     if compare:
-        if not guidance:
-            raise ValueError("--compare needs at least one --guidance term")
-        recs = [play(()), play(tuple(guidance))]
+        recs = [play(make_policy(policy, (), guided_sampler=guided_sampler, guidance_samples=guidance_samples)),
+                play(guided)]
         chains = f", best of {guidance_samples}" if guidance_samples > 1 else ""
         titles = ["w/o guidance", "w/ guidance (" + " ".join(guidance) + chains + ")"]
         with _naming(out):
             out.parent.mkdir(parents=True, exist_ok=True)
             r.render_side_by_side(recs, titles, out)
         return [out]
-    return [render_record(play(tuple(guidance)), out, title=f"{policy}, {sim.scenario}, case {case}")]
+    return [render_record(play(guided), out, title=f"{policy}, {sim.scenario}, case {case}")]
 
 
 TIMING_KEYS = ("episodes_per_s",)
@@ -509,16 +664,19 @@ def report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
 
 
 def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: int | None = None, out=None,
-          resume_dir=None, progress: bool = True) -> Path:
+          resume_dir=None, progress: bool = True, device: str = "cpu", raise_on_signal: bool = False) -> Path:
     """Train a learner from a YAML config (algo None: the file's) or its shipped preset, or resume a run folder
-    (`episodes`: extend it). Returns best.safetensors, or last.safetensors when interrupted."""
+    (`episodes`: extend it). Returns best.safetensors, or last.safetensors when interrupted (with
+    `raise_on_signal`, raises `colson.training.TrainingInterrupted` then instead; device: `resolve_device`)."""
     from colson import config as cfgmod
 
+    device = resolve_device(device, "train")
     if resume_dir is not None:
         from colson import training
 
         run = Path(resume_dir)
-        return training.train(training.load_run_config(run), run, resume=True, progress=progress, extend_to=episodes)
+        return training.train(training.load_run_config(run), run, resume=True, progress=progress, extend_to=episodes,
+                              device=device, raise_on_signal=raise_on_signal)
     if algo is None and config_path is None:
         algo = DEFAULT_ALGO
     cfg = cfgmod.load_train_config(algo, config_path)  # algo None: the config file's own
@@ -526,8 +684,9 @@ def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: in
     run = check_output_path(out, "out", folder=True) if out else Path("runs") / f"{cfg.algo}-seed{seed}"
     from colson import training
 
-    return training.train(cfg, run, resume=False, progress=progress)
+    return training.train(cfg, run, resume=False, progress=progress, device=device, raise_on_signal=raise_on_signal)
 
 
 __all__ = ["EvalSpec", "evaluate", "write_results", "format_table", "make_policy", "parse_guidance", "CORE_KEYS",
-           "check_output_path", "check_seed", "STILL_SUFFIXES", "ANIMATION_SUFFIXES"]
+           "check_output_path", "check_seed", "STILL_SUFFIXES", "ANIMATION_SUFFIXES", "guidance_weights",
+           "fill_guidance_weights", "check_guidance_applies", "check_kinematics", "resolve_device", "DEVICES"]

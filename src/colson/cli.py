@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import signal
 import sys
 from pathlib import Path
 
@@ -18,8 +19,10 @@ _OPTION_OF_FIELD = {"num_humans": "--humans", "first_case": "--first-case", "epi
                     "batch_size": "--batch-size", "torch_threads": "--torch-threads", "workers": "--workers",
                     "corridor_width": "--corridor-width", "corridor_offset": "--corridor-offset",
                     "guidance_samples": "--guidance-samples", "seed": "--seed", "train_seed": "--train-seed",
-                    "num_episodes": "--episodes", "case": "--case", "method": "--method", "policy": "--policy"}
+                    "num_episodes": "--episodes", "case": "--case", "method": "--method", "policy": "--policy",
+                    "device": "--device"}
 _FIELD = re.compile(r"(" + "|".join(_OPTION_OF_FIELD) + r")\b")
+DEVICES = ("cpu", "cuda", "auto")  # colson.api.DEVICES, named here so that --help loads no torch
 # What a failing command may raise for bad input or a bad file (CheckpointError is a RuntimeError, OSError
 # covers an output path through an existing file or a folder that cannot be written).
 USER_ERRORS = (ValueError, KeyError, RuntimeError, OSError)
@@ -52,6 +55,17 @@ def _sim_options(f):
     return f
 
 
+def _device_option(command: str):
+    """--device for `command`; eval and run act on the CPU only, which the help says."""
+    if command == "train":
+        help_ = ("Torch device: cpu, cuda (an error where torch sees no CUDA device) or auto (cuda where there is "
+                 "one, else cpu). The learners act on the CPU for now, so cuda is refused and auto picks cpu.")
+    else:
+        help_ = ("Torch device. Evaluation acts through the row-exact compiled networks on the CPU, which keep each "
+                 "case's bits independent of its batch: cpu and auto run on the CPU, cuda is refused.")
+    return click.option("--device", type=click.Choice(DEVICES), default="cpu", show_default=True, help=help_)
+
+
 def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width=None, corridor_offset=None):
     from colson.sim.state import HALLWAY_SCENARIOS, SimParams
 
@@ -66,7 +80,7 @@ def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_wid
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="colson")
+@click.version_option(package_name="colson-nav", prog_name="colson")
 def main():
     """colson: controllable learning-based social navigation."""
 
@@ -77,7 +91,10 @@ def main():
 @click.option("--episodes", type=int, default=500, show_default=True)
 @click.option("--first-case", type=int, default=0, show_default=True)
 @click.option("--split", type=click.Choice(SPLITS), default="test", show_default=True)
-@click.option("--guidance", multiple=True, help="NAME[:WEIGHT], repeatable: wall, companion.")
+@click.option("--guidance", multiple=True,
+              help="NAME[:WEIGHT], repeatable: wall (corridor scenarios), companion (companion scenarios). A bare "
+                   "NAME takes the policy's tuned weight (qsm-a: wall 300, companion 60); a policy without one "
+                   "needs NAME:WEIGHT.")
 @click.option("--guided-sampler", type=click.Choice(GUIDED_SAMPLERS), default="compiled", show_default=True,
               help="Guided chains compiled (each case independent of its batch) or through torch autograd.")
 @click.option("--guidance-samples", type=int, default=1, show_default=True,
@@ -93,13 +110,15 @@ def main():
 @click.option("--render", "render_path", type=click.Path(dir_okay=False), default=None,
               help="Draw the first episode's trajectories to this PNG/SVG/PDF.")
 @click.option("--progress/--no-progress", default=True)
+@_device_option("eval")
 def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset, episodes,
              first_case, split, guidance, guided_sampler, guidance_samples, workers, batch_size, torch_threads, seed,
-             method, train_seed, json_path, csv_path, render_path, progress):
+             method, train_seed, json_path, csv_path, render_path, progress, device):
     """Evaluate a robot policy and print every metric."""
     from colson import api
 
     try:
+        api.resolve_device(device, "eval")
         for option, path, suffixes in (("--json", json_path, None), ("--csv", csv_path, None),
                                        ("--render", render_path, api.STILL_SUFFIXES)):
             api.check_output_path(path, option, suffixes)
@@ -134,11 +153,13 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
 @main.command("run")
 @click.option("--out", type=click.Path(file_okay=False), default="colson-output", show_default=True)
 @click.option("--episodes", type=int, default=500, show_default=True)
-def run_cmd(out, episodes):
+@_device_option("run")
+def run_cmd(out, episodes, device):
     """The main job: the shipped default policy on the default scenario; metrics table plus a picture."""
     from colson import api
 
     try:
+        api.resolve_device(device, "run")
         out = api.check_output_path(out, "--out", folder=True)
         result, records = api.evaluate(api.EvalSpec(episodes=episodes), progress=True)
     except USER_ERRORS as exc:
@@ -248,10 +269,14 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               help="Continue the run in this folder from its last checkpoint.")
 @click.option("--progress/--no-progress", default=True)
+@_device_option("train")
 @click.pass_context
-def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress):
+def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress, device):
     """Train a policy: Q-score matching (qsm), annealed QSM (qsm-a), or a baseline: DIPO (dipo), AWAC (awac),
-    AWR (awr), BC (bc), QVPO (qvpo), QVWR (qvwr), CAWR (cawr, provisional)."""
+    AWR (awr), BC (bc), QVPO (qvpo), QVWR (qvwr), CAWR (cawr, provisional).
+
+    SIGINT (Ctrl-C) or SIGTERM writes a checkpoint to resume from and exits 130 or 143 (128 + the signal); one
+    before the first checkpoint (during the pre-fill) leaves nothing to resume."""
     from colson import api
 
     if resume_dir is not None:
@@ -260,10 +285,19 @@ def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress)
                  if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT]
         if given:
             raise click.UsageError(f"--resume continues a run with its own config; leave out {', '.join(given)} "
-                                   "(only --episodes, to extend it, and --progress apply)")
+                                   "(only --episodes, to extend it, --progress and --device apply)")
+    from colson.training import TrainingInterrupted
+
     try:
         api.check_output_path(out, "--out", folder=True)
-        path = api.train(algo, config_path, seed, episodes, out, resume_dir, progress)
+        path = api.train(algo, config_path, seed, episodes, out, resume_dir, progress, device=device,
+                         raise_on_signal=True)
+    except TrainingInterrupted as stop:  # checkpoint written; exit as a shell expects of a signalled process
+        click.echo(f"run folder: {stop.path.parent} (interrupted, resume with --resume)")
+        sys.exit(stop.exit_code)
+    except KeyboardInterrupt:  # Ctrl-C before the loop's handler is in place: nothing written to resume from
+        click.echo("interrupted before the training loop began; this run wrote no checkpoint", err=True)
+        sys.exit(128 + signal.SIGINT)
     except USER_ERRORS as exc:
         _fail(exc)
     state = "interrupted, resume with --resume" if path.name.startswith("last.") else f"policy {path.name}"

@@ -8,7 +8,7 @@ position, and where they exist the nearest wall point and the companion target's
 Registration. Gymnasium 1.x has no plugin mechanism: 0.26-0.29 loaded the `gymnasium.envs` entry points of
 installed packages when gymnasium was imported, 1.0 removed that, and no entry point is read any more (the
 installed 1.x's `gymnasium/envs/registration.py` imports a module only for the `module:` prefix of an id).
-So after `pip install colson` alone:
+So after `pip install colson-nav` alone:
 
 - `gym.make("colson.envs:colson/CircleCrossing-v0")` and `gym.make_vec("colson.envs:colson/CircleCrossing-v0",
   num_envs=N)` work in a fresh interpreter, with no import of ours: Gymnasium imports the module named before

@@ -67,7 +67,7 @@ TRAIN_KEYS = ("mode", "methods", "seeds", "config", "train_episodes", "cpus_per_
 METHOD_KEYS = ("method", "policy")
 VISIBILITY = {"visible": True, "invisible": False}
 RAY_MISSING = ("colson grid runs its cells on Ray, which is not installed: pip install -e '.[grid]' "
-               "(or pip install 'colson[grid]'), or pass --local to run the cells one after another here")
+               "(or pip install 'colson-nav[grid]'), or pass --local to run the cells one after another here")
 
 
 class GridError(ValueError):

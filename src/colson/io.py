@@ -13,14 +13,31 @@ import tempfile
 from pathlib import Path
 
 
+def current_umask() -> int:
+    """The process's umask, read without changing it where the system tells it (Linux's /proc/self/status; the
+    os.umask set-and-restore fallback briefly changes it for every thread)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write to a temporary file in the target's folder (`.NAME.XXXXXXXX.tmp`, see `remove_temp_files`), fsync,
-    then rename over the target and fsync the folder, so that the rename outlives a power cut too."""
+    then rename over the target and fsync the folder, so that the rename outlives a power cut too. The file gets
+    the mode a plain open() would give it, 0o666 less the umask (mkstemp makes its temp files 0o600)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), 0o666 & ~current_umask())
             f.write(data)
             f.flush()
             os.fsync(f.fileno())

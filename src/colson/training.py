@@ -24,6 +24,12 @@ a run killed before its first checkpoint starts over. A resume refuses a config.
 checkpoint's recorded config in anything but a raised `num_episodes`.
 Validation uses its own environment and generator, so it never perturbs training.
 
+Signals: SIGINT or SIGTERM during the loop finishes the env step, writes last.safetensors and stops; `train` then
+returns that path, or with `raise_on_signal` raises `TrainingInterrupted` (the CLI exits 128 + the signal: 130, 143).
+
+TensorBoard (out_dir/tb): the scalars under train/ and val/, and once at the start of a run the resolved config as
+text ("config") and as hparams (dotted keys, e.g. qsm.actor_lr), so runs compare in the HParams tab.
+
 Model selection uses only the val split (cases 0..val_episodes-1 of colson.sim.state's val range, disjoint from
 the test cases): `best.safetensors` is the actor with the highest val success rate (ties: fewer collisions,
 then shorter time). The test split is never touched here.
@@ -265,6 +271,21 @@ class _CsvLog:
         self.f.close()
 
 
+class TrainingInterrupted(Exception):
+    """`train(..., raise_on_signal=True)` stopped by SIGINT or SIGTERM, after writing the checkpoint `path`."""
+
+    def __init__(self, path: Path, signum: int):
+        self.path = Path(path)
+        self.signum = int(signum)
+        super().__init__(f"interrupted by {signal.Signals(self.signum).name} at {self.path} (checkpoint written); "
+                         f"resume with `colson train --resume {self.path.parent}`")
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number, the status a shell reports for a process a signal stopped (130, 143)."""
+        return 128 + self.signum
+
+
 class _Signals:
     """Turns SIGINT/SIGTERM into a flag checked once per env step (main thread only)."""
 
@@ -294,11 +315,11 @@ BASELINES = {"dipo": DIPO, "qvpo": QVPO, "awac": AWAC, "awr": AWR, "bc": BC, "qv
 """Baseline learner classes by algo; each takes the shared `qsm` section and its own section of the same name."""
 
 
-def make_learner(cfg: TrainConfig, spec: ObsSpec) -> Learner:
+def make_learner(cfg: TrainConfig, spec: ObsSpec, device: str = "cpu") -> Learner:
     """The learner of `cfg.algo` (QSM for qsm and qsm-a, else `BASELINES`), freshly initialised from `cfg.seed`."""
     if cfg.algo in BASELINES:
-        return BASELINES[cfg.algo](cfg.qsm, getattr(cfg, cfg.algo), spec, seed=cfg.seed)
-    return QSM(cfg.qsm, spec, seed=cfg.seed)
+        return BASELINES[cfg.algo](cfg.qsm, getattr(cfg, cfg.algo), spec, seed=cfg.seed, device=device)
+    return QSM(cfg.qsm, spec, seed=cfg.seed, device=device)
 
 
 def _store(replay: ReplayBuffer, obs: Observation, action: np.ndarray, reward, next_obs: Observation, terminated,
@@ -356,7 +377,7 @@ def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rn
 
 
 def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
-          extend_to: int | None = None) -> Path:
+          extend_to: int | None = None, device: str = "cpu", raise_on_signal: bool = False) -> Path:
     """Train the learner of cfg.algo (QSM, QSM-A or a baseline) and keep the best actor by val success.
 
     Args:
@@ -366,11 +387,19 @@ def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress:
         resume: continue from out_dir/last.safetensors (a run killed before its first checkpoint starts over).
         progress: show a tqdm bar (episodes/s, recent success rate, alpha).
         extend_to: with resume, first raise the run's episode budget to this (`extend_run`).
+        device: torch device of the learner; only "cpu" for now (the learners act and draw their noise on the
+            CPU; `colson.api.resolve_device`).
+        raise_on_signal: raise `TrainingInterrupted` after SIGINT or SIGTERM instead of returning last.safetensors.
 
     Returns:
         out_dir/best.safetensors once training is done; out_dir/last.safetensors if interrupted by SIGINT or
         SIGTERM (after writing it).
+
+    Raises:
+        TrainingInterrupted: with `raise_on_signal`, after SIGINT or SIGTERM, once the checkpoint is written.
     """
+    if device != "cpu":
+        raise ValueError(f"device must be 'cpu': the learners act and draw their noise on the CPU; got {device!r}")
     out = Path(out_dir)
     if resume and not out.is_dir():
         raise FileNotFoundError(f"nothing to resume: {out} is not a folder")
@@ -378,10 +407,14 @@ def train(cfg: TrainConfig, out_dir: str | Path, resume: bool = False, progress:
     with folder_lock(out):
         if resume and extend_to is not None:
             cfg = extend_run(out, extend_to)
-        return _train(cfg, out, resume, progress)
+        path, signum = _train(cfg, out, resume, progress, device)
+    if signum is not None and raise_on_signal:
+        raise TrainingInterrupted(path, signum)
+    return path
 
 
-def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
+def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: str) -> tuple[Path, int | None]:
+    """The run; returns (best.safetensors, None), or (last.safetensors, the signal) when a signal stopped it."""
     last_path, best_path = out / "last.safetensors", out / "best.safetensors"
     for path in (last_path, best_path):  # a checkpoint write that a kill interrupted: finish or drop it
         ckpt.recover(path)
@@ -401,7 +434,7 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
     torch.set_num_threads(cfg.torch_threads)
 
     spec = ObsSpec.from_sim(cfg.sim)
-    algo = make_learner(cfg, spec)
+    algo = make_learner(cfg, spec, device)
     rng = np.random.default_rng([cfg.seed, 17])
     env = BatchedCrowdEnv(cfg.sim, cfg.num_envs, seed=cfg.seed, split="train")
     replay = ReplayBuffer(cfg.replay_capacity, transition_columns(cfg.sim.num_humans, spec, algo.replay_columns))
@@ -436,6 +469,8 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
     log = _CsvLog(out / "progress.csv", CSV_FIELDS)
     val_log = _CsvLog(out / "val.csv", VAL_FIELDS)
     writer = _tensorboard(out, loop.episodes)
+    if writer is not None and loop.episodes == 0:  # once per run: a resumed run has them from its start
+        _log_config(writer, cfg)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -447,7 +482,7 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
     t_start, wall_start = time.perf_counter(), loop.wall_s
     eps_start = loop.episodes
     v_pref = cfg.sim.robot_v_pref
-    interrupted = False
+    interrupted = None
     try:
         with _Signals() as signals:
             while loop.episodes < cfg.num_episodes:
@@ -509,7 +544,7 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
 
                 if signals.received is not None and not done:
                     _save_training(last_path, algo, cfg, loop, rng, env, episode_ids, recent, replay)
-                    interrupted = True
+                    interrupted = signals.received
                     print(f"\ninterrupted (signal {signals.received}) at {loop.episodes} episodes; "
                           f"checkpoint written to {last_path}; continue with "
                           f"`colson train --resume {last_path.parent}` (train(..., resume=True))", file=sys.stderr)
@@ -521,11 +556,11 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool) -> Path:
             writer.close()
         if bar is not None:
             bar.close()
-    if interrupted:
-        return last_path
+    if interrupted is not None:
+        return last_path, interrupted
     if not best_path.is_file():  # validation disabled: the final actor is the result
         save_policy(best_path, algo, cfg, {"episodes": loop.episodes, "updates": loop.updates, "val": None})
-    return best_path
+    return best_path, None
 
 
 def _tensorboard(out: Path, step: int):
@@ -534,6 +569,35 @@ def _tensorboard(out: Path, step: int):
     except ImportError:  # tensorboard is a declared dependency; keep training if it is missing anyway
         return None
     return SummaryWriter(str(out / "tb"), purge_step=step if step > 0 else None)
+
+
+HPARAM_METRICS = ("val/success", "val/collision", "val/time", "train/success_rate", "train/critic_loss")
+"""Scalar tags the HParams tab shows beside each run's config (logged by the loop and by validation)."""
+
+
+def flat_hparams(tree: dict, prefix: str = "") -> dict[str, float | int | str | bool]:
+    """A config dict as TensorBoard hparams: dotted keys, numbers, strings and booleans kept, lists and None as text."""
+    out: dict[str, float | int | str | bool] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flat_hparams(value, f"{name}."))
+        elif isinstance(value, (bool, int, float, str)):
+            out[name] = value
+        else:
+            out[name] = str(value)
+    return out
+
+
+def _log_config(writer, cfg: TrainConfig) -> None:
+    """The resolved config as text (YAML, a Markdown code block) and as hparams, into the run's own event file
+    (SummaryWriter.add_hparams would open a sub-run of its own)."""
+    from torch.utils.tensorboard.summary import hparams
+
+    writer.add_text("config", "".join(f"    {line}\n" for line in to_yaml(cfg).splitlines()), 0)
+    for summary in hparams(flat_hparams(to_dict(cfg)), {tag: 0.0 for tag in HPARAM_METRICS}):
+        writer.file_writer.add_summary(summary, 0)
+    writer.flush()
 
 
 def _log_row(loop: LoopState, recent: deque, sums: dict, n: int, ep_steps: list, alpha: float, rate: float) -> dict:

@@ -12,7 +12,8 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- colson itself is a pip package (pip install -e <colson checkout>); rosdep has no key for it. -->
+  <!-- colson itself is the pip distribution colson-nav (pip install -e <colson checkout>), imported as colson;
+       rosdep has no key for it (the PyPI name colson is an unrelated project). -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -17,7 +17,7 @@ setup(
     ],
     python_requires=">=3.10",
     # rclpy and the message packages come from a ROS 2 install or from the `wheels` extra.
-    install_requires=["setuptools", "numpy", "colson"],
+    install_requires=["setuptools", "numpy", "colson-nav"],
     extras_require={"wheels": ["ros-rclpy[fastrtps]", "ros-geometry-msgs", "ros-nav-msgs", "ros-std-msgs"],
                     "test": ["pytest"]},
     zip_safe=True,

@@ -94,6 +94,6 @@ def environment_info() -> dict:
         except metadata.PackageNotFoundError:
             return None
 
-    return {"colson": version("colson"), "commit": _commit(), "python": platform.python_version(),
+    return {"colson": version("colson-nav"), "commit": _commit(), "python": platform.python_version(),
             "numpy": version("numpy"), "numba": version("numba"), "torch": version("torch"),
             "cpu": _cpu_model(), "machine": platform.machine()}

@@ -1,5 +1,10 @@
 """The policies shipped in the package: their weights lie beside this file. Torch-free, so that a grid spec or
-a CLI option can be checked against the shipped names without loading a network."""
+a CLI option can be checked against the shipped names without loading a network.
+
+Each sidecar (NAME.json) may carry "guidance_weights", {term: weight}: the weight a guidance term given without
+one takes for that policy (`colson.api.guidance_weights`), tuned on the val split (docs/RESULTS.md, Tables III-IV).
+qsm-a carries wall 300 and companion 60; qsm carries none, so a bare term with it asks for NAME:WEIGHT.
+"""
 
 from pathlib import Path
 
