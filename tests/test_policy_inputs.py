@@ -86,8 +86,10 @@ def test_act_checks_only_the_real_pedestrians_and_the_real_guidance_rows(policy)
     bad.mask = bad.mask.astype(float) * 0.5
     with pytest.raises(ValueError, match="obs.mask must be booleans"):
         policy.act(bad)
+    with pytest.raises(TypeError, match="a dict with keys robot, humans and mask"):
+        policy.act({"robot": obs.robot})  # a Gymnasium observation lacking keys
     with pytest.raises(TypeError, match="obs must be a colson.sim.state.Observation"):
-        policy.act({"robot": obs.robot})
+        policy.act([obs.robot])
 
 
 def test_build_guidance_refuses_non_finite_inputs_but_not_the_none_rows():
