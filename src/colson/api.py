@@ -643,10 +643,9 @@ def verify_results(paths, cases: int = 20, progress=None) -> list[Verification]:
             found = Verification(path, "no-records")
         else:
             spec = _spec_from_result(config, cases)
-            fresh, _ = evaluate(spec)
-            lines = record_differences(obj["records"], _json_safe(fresh["records"]))
+            fresh = _json_safe(evaluate(spec)[0])  # as it would be written
+            lines = record_differences(obj["records"], fresh["records"])
             if spec.episodes == config["episodes"]:
-                fresh = _json_safe(fresh)
                 lines += [f"{k}: {obj.get(k)!r} -> {fresh[k]!r}" for k in fresh
                           if k not in ("config", "records", *TIMING_KEYS) and obj.get(k) != fresh[k]]
             found = Verification(path, "differs" if lines else "identical", spec.episodes, lines)
