@@ -58,7 +58,7 @@ def main() -> None:
     qsm = load_policy("qsm-a")
     torch.manual_seed(0)
     cfg = TrainConfig()
-    gauss = GaussianPolicy(GaussianActor(GaussianConfig(), cfg.qsm.gnn), cfg)
+    gauss = GaussianPolicy(GaussianActor(GaussianConfig(), cfg.learner.gnn), cfg)
     print(f"{'policy':<10}{'B':>6}{'row-exact ms':>15}{'torch ms':>11}{'ratio':>8}")
     for b in (1, 8, 64, 256):
         obs = BatchedCrowdEnv(SimParams(num_humans=5), num_envs=b, seed=0).reset()

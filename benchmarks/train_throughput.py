@@ -31,7 +31,7 @@ import torch
 from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, obs_to_tensors, transition_columns,
                                  velocity_to_action)
 from colson.algos.qsm import QSM
-from colson.config import TrainConfig, from_yaml
+from colson.config import TrainConfig, from_yaml, preset
 from colson.nets.denoiser import BoundNoiseNet, DenoiserConfig, DiffusionActor
 from colson.sim.env import BatchedCrowdEnv
 from colson.training import make_learner, pin_torch_threads
@@ -101,9 +101,9 @@ def main() -> None:
     spec = ObsSpec.from_sim(cfg.sim)
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}"
     print(f"machine: {machine}; load average at start {os.getloadavg()[0]:.2f}")
-    print(f"config: {args.config}, num_envs={cfg.num_envs}, batch={cfg.qsm.batch_size}, "
-          f"T={cfg.qsm.denoiser.num_steps}, target chain={cfg.qsm.target_sampling_steps}, "
-          f"denoiser={cfg.qsm.denoiser.hidden}, critic={cfg.qsm.critic.hidden}, threads={cfg.torch_threads}")
+    print(f"config: {args.config}, num_envs={cfg.num_envs}, batch={cfg.learner.batch_size}, "
+          f"T={cfg.learner.denoiser.num_steps}, target chain={cfg.learner.target_sampling_steps}, "
+          f"denoiser={cfg.learner.denoiser.hidden}, critic={cfg.learner.critic.hidden}, threads={cfg.torch_threads}")
 
     # Replay filled with ORCA transitions, as after the pre-fill.
     env = BatchedCrowdEnv(cfg.sim, 256, seed=0)
@@ -141,9 +141,10 @@ def main() -> None:
     env_sps = cfg.num_envs / t_collect
     t_update = _timeit(lambda: algo.train_step(replay, rng), reps * 2)
     print(f"collect: {env_sps:,.0f} env steps/s ({1e3 * t_collect:.1f} ms per batched step of {cfg.num_envs} envs)")
-    print(f"update:  {1 / t_update:.1f} updates/s ({1e3 * t_update:.1f} ms at batch {cfg.qsm.batch_size}, {cfg.algo})")
+    print(f"update:  {1 / t_update:.1f} updates/s ({1e3 * t_update:.1f} ms at batch {cfg.learner.batch_size}, "
+          f"{cfg.algo})")
     if not isinstance(algo, QSM):  # a baseline: its update against QSM's on the same replay, in this run
-        qsm = QSM(cfg.qsm, spec, seed=0)
+        qsm = QSM(cfg.learner, preset("qsm-a").params, spec, seed=0)
         t_qsm = _timeit(lambda: qsm.train_step(replay, rng), reps * 2)
         print(f"update:  {cfg.algo} takes {t_update / t_qsm:.2f}x a QSM update ({1e3 * t_qsm:.1f} ms)")
     for length in (40, 60):
@@ -179,7 +180,7 @@ def main() -> None:
         print("noise-network width and threads (full chain; batched, cached sampler):")
         for hidden in [(128, 128), (256, 256), (256, 256, 256)]:
             torch.manual_seed(0)
-            actor = DiffusionActor(DenoiserConfig(hidden=hidden), cfg.qsm.gnn)
+            actor = DiffusionActor(DenoiserConfig(hidden=hidden), cfg.learner.gnn)
             for threads in (1, 2):
                 torch.set_num_threads(threads)
                 r = sampling(actor, sample_obs, max(3, reps // 2), plain_envs=2)

@@ -45,7 +45,7 @@ sim:
     fd_step: 0.001
     wall_u0: 10.0
     wall_range: 0.2
-qsm:
+learner:
   gnn:
     hidden: 64
     embed: 32
@@ -62,10 +62,6 @@ qsm:
     hidden:
     - 256
     - 256
-  alpha_start: 1.0
-  alpha_end: 400.0
-  alpha_anneal_episodes: 100000
-  gamma: 0.9
   tau: 0.005
   actor_lr: 0.0003
   critic_lr: 0.0003
@@ -74,59 +70,7 @@ qsm:
   target_action_noise: 0.1
   target_sampling_steps: 10
   actor_ema_tau: 0.0
-dipo:
-  action_lr: 0.03
-  action_gradient_steps: 20
-  action_grad_ratio: 0.1
-  grad_clip: 2.0
-  actor_target_tau: 0.005
-  eval_noise_scale: 0.0
-  action_optimizer: adam
-  accumulate: true
-awac:
-  actor:
-    hidden:
-    - 256
-    - 256
-    - 256
-    - 256
-    tanh_mean: true
-    fixed_std: 0.0
-  beta: 2.0
-  actor_lr: 0.0003
-  weight_decay: 0.0001
-awr:
-  actor:
-    hidden:
-    - 128
-    - 64
-    tanh_mean: false
-    fixed_std: 0.4
-  value:
-    hidden:
-    - 128
-    - 64
-  lam: 0.95
-  beta: 1.0
-  max_weight: 20.0
-  window: 50000
-  refresh_every: 100
-  actor_steps: 5
-  critic_lr: 0.01
-  actor_lr: 5.0e-05
-  momentum: 0.9
-  bound_weight: 10.0
-bc:
-  actor:
-    hidden:
-    - 256
-    - 256
-    - 256
-    - 256
-    tanh_mean: true
-    fixed_std: 0.0
-  lr: 0.001
-qvpo:
+params:
   behaviour_samples: 4
   target_samples: 4
   train_samples: 64
@@ -138,34 +82,6 @@ qvpo:
   actor_lr: 0.0001
   grad_clip: 2.0
   actor_target_tau: 0.005
-qvwr:
-  actor:
-    hidden:
-    - 256
-    - 256
-    tanh_mean: false
-    fixed_std: 0.4
-  samples: 4
-  temperature: 0.3
-  beta: 1.0
-  max_weight: 20.0
-  actor_lr: 0.0001
-  grad_clip: 50.0
-  target_sync_every: 50
-cawr:
-  actor:
-    hidden:
-    - 256
-    - 256
-    - 256
-    - 256
-    tanh_mean: true
-    fixed_std: 0.0
-  baseline_samples: 4
-  beta: 1.0
-  max_weight: 20.0
-  actor_lr: 0.0003
-  weight_decay: 0.0001
 num_episodes: 100000
 prefill_episodes: 2000
 critic_warm_start_updates: 0

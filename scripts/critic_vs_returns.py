@@ -35,7 +35,7 @@ def main() -> None:
     if "critic" not in state.get("algo", {}):
         raise SystemExit(f"{args.run}/last.safetensors holds no twin critics ({cfg.algo})")
     spec = ObsSpec.from_sim(cfg.sim)
-    critic = TwinCritic(cfg.qsm.critic, cfg.qsm.gnn, spec.robot_dim, spec.human_dim, spec.action_dim)
+    critic = TwinCritic(cfg.learner.critic, cfg.learner.gnn, spec.robot_dim, spec.human_dim, spec.action_dim)
     ckpt.load_module(critic, state["algo"]["critic"], "critic", args.run)
 
     z = np.load(args.run / "last.replay.npz")
@@ -43,7 +43,7 @@ def main() -> None:
     n = min(args.rows, size)
     idx = (pos - n + np.arange(n)) % size
     rows = {k[4:]: z[k][idx] for k in z.files if k.startswith("col.")}
-    discount = cfg.qsm.gamma ** (cfg.sim.dt * cfg.sim.robot_v_pref)
+    discount = cfg.sim.gamma ** (cfg.sim.dt * cfg.sim.robot_v_pref)
     ret = returns_to_go(rows["reward"], rows["episode_id"], rows["step_idx"], discount)
 
     with torch.no_grad():

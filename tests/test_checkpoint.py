@@ -8,7 +8,8 @@ import torch
 
 from colson import checkpoint as ckpt
 from colson.algos.common import ObsSpec, action_to_velocity, obs_to_tensors
-from colson.algos.qsm import QSM, QSMConfig
+from colson.algos.common import LearnerConfig
+from colson.algos.qsm import QSM
 from colson.config import TrainConfig, replace
 from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
@@ -20,9 +21,9 @@ from colson.training import save_policy
 
 torch.set_num_threads(1)
 
-CFG = replace(TrainConfig(), qsm=QSMConfig(gnn=GNNConfig(hidden=16, embed=8),
-                                           denoiser=DenoiserConfig(hidden=(32, 32), num_steps=10),
-                                           critic=CriticConfig(hidden=(16,)), target_sampling_steps=3))
+CFG = replace(TrainConfig(), learner=LearnerConfig(gnn=GNNConfig(hidden=16, embed=8),
+                                                   denoiser=DenoiserConfig(hidden=(32, 32), num_steps=10),
+                                                   critic=CriticConfig(hidden=(16,)), target_sampling_steps=3))
 
 
 def _obs(b=6, n=4, seed=0):
@@ -34,7 +35,7 @@ def _obs(b=6, n=4, seed=0):
 
 
 def test_policy_round_trip_gives_identical_actions_under_the_same_seed(tmp_path):
-    algo = QSM(CFG.qsm, ObsSpec(), seed=3)
+    algo = QSM(CFG.learner, CFG.params, ObsSpec(), seed=3)
     path = save_policy(tmp_path / "p.safetensors", algo, CFG, {"episodes": 0})
     p1 = DiffusionPolicy.from_checkpoint(path, seed=11)
     p2 = load_policy(path, seed=11)
@@ -52,22 +53,22 @@ def test_policy_round_trip_gives_identical_actions_under_the_same_seed(tmp_path)
 
 
 def test_training_state_round_trip_continues_identically(tmp_path):
-    a = QSM(CFG.qsm, ObsSpec(), seed=0)
+    a = QSM(CFG.learner, CFG.params, ObsSpec(), seed=0)
     obs = obs_to_tensors(_obs())
     a.act(obs)
     path = ckpt.save(tmp_path / "t.safetensors", {"algo": a.state_dict()}, {"config": {}})
     state, meta, _ = ckpt.load(path)
-    b = QSM(CFG.qsm, ObsSpec(), seed=99)
+    b = QSM(CFG.learner, CFG.params, ObsSpec(), seed=99)
     b.load_state_dict(state["algo"])
     np.testing.assert_array_equal(a.act(obs), b.act(obs))
     assert b.actor_opt.state_dict()["param_groups"] == a.actor_opt.state_dict()["param_groups"]
 
 
 def test_wrong_shapes_give_a_clear_error(tmp_path):
-    algo = QSM(CFG.qsm, ObsSpec(), seed=0)
+    algo = QSM(CFG.learner, CFG.params, ObsSpec(), seed=0)
     path = save_policy(tmp_path / "p.safetensors", algo, CFG, {})
     side = json.loads((tmp_path / "p.json").read_text())
-    side["config"]["qsm"]["denoiser"]["hidden"] = [64, 64]
+    side["config"]["learner"]["denoiser"]["hidden"] = [64, 64]
     (tmp_path / "p.json").write_text(json.dumps(side))
     with pytest.raises(ckpt.CheckpointError, match=r"do not fit the configured network .*eps_net\.in_x\.weight: "
                                                    r"checkpoint \(32, 2\), model \(64, 2\)"):
@@ -150,7 +151,7 @@ def test_recover_removes_orphan_temp_files_and_a_mixed_set_names_the_file(tmp_pa
 
 
 def test_non_finite_weights_are_refused_naming_the_file_and_the_tensor(tmp_path):
-    algo = QSM(CFG.qsm, ObsSpec(), seed=0)
+    algo = QSM(CFG.learner, CFG.params, ObsSpec(), seed=0)
     with torch.no_grad():
         dict(algo.eval_actor.named_parameters())["eps_net.in_x.weight"][0, 1] = float("nan")
     path = save_policy(tmp_path / "p.safetensors", algo, CFG, {})

@@ -122,6 +122,9 @@ def test_bad_files_and_output_paths_are_refused_before_any_work(tmp_path):
     empty.write_text("")
     _refused(["train", "--config", str(empty), "--out", str(tmp_path / "run")], "empty.yaml is empty")
     _refused(["train", "--resume", str(tmp_path / "run"), "--seed", "3"], "leave out --seed")
+    _refused(["train", "--resume", str(tmp_path / "run"), "learner.tau=0.1"], "leave out KEY=VALUE overrides")
+    _refused(["train", "--out", str(tmp_path / "run"), "learner.tau=2"], "learner.tau must be in (0, 1]")
+    _refused(["train", "--out", str(tmp_path / "run"), "tau"], "override 'tau' must be KEY=VALUE")
     _refused(["grid", str(empty), "--num-cpus", "0"], "--num-cpus")
 
 

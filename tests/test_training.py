@@ -17,6 +17,8 @@ from safetensors.torch import load_file
 import colson
 from colson import api, training
 from colson import checkpoint as ckpt
+from colson.algos import REGISTRY
+from colson.algos.common import LearnerConfig
 from colson.algos.qsm import QSMConfig
 from colson.config import TrainConfig, to_dict, to_yaml
 from colson.io import folder_lock
@@ -30,9 +32,9 @@ from colson.sim.state import SimParams
 TINY = TrainConfig(
     sim=SimParams(time_limit=6.0), num_episodes=40, prefill_episodes=8, num_envs=4, updates_per_episode=2.0,
     replay_capacity=5000, checkpoint_every_episodes=8, val_every_episodes=20, val_episodes=4, log_every_episodes=8,
-    qsm=QSMConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(32, 32), num_steps=10),
-                  critic=CriticConfig(hidden=(32, 32)), batch_size=32, target_sampling_steps=3,
-                  alpha_anneal_episodes=40),
+    learner=LearnerConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(32, 32), num_steps=10),
+                          critic=CriticConfig(hidden=(32, 32)), batch_size=32, target_sampling_steps=3),
+    params=QSMConfig(alpha_anneal_episodes=40),
 )
 
 
@@ -60,7 +62,8 @@ def test_smoke_run_writes_logs_selects_on_val_and_lowers_the_critic_loss(referen
     assert len(val) == 2 and {r["best"] for r in val} <= {"0", "1"}
     meta = json.loads((out / "best.json").read_text())
     assert meta["kind"] == "policy" and 0.0 <= meta["val"]["val_success"] <= 1.0
-    assert load_policy(best).act_one((0, -4, 0, 0, 0, 4, 1.57), [[0.0, 0.0, 0.0, 0.0]])
+    v = np.asarray(load_policy(best).act_one((0, -4, 0, 0, 0, 4, 1.57), [[0.0, 0.0, 0.0, 0.0]]), float)
+    assert v.shape == (2,) and np.all(np.isfinite(v)) and np.hypot(*v) <= TINY.sim.robot_v_pref + 1e-9
     assert list((out / "tb").iterdir())  # TensorBoard events
 
 
@@ -167,8 +170,8 @@ def test_tensorboard_gets_the_config_as_text_and_hparams(reference_run):
     start = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/session_start_info"])
     hp = start.session_start_info.hparams
     assert hp["algo"].string_value == "qsm-a" and hp["num_episodes"].number_value == 40
-    assert hp["qsm.actor_lr"].number_value == pytest.approx(TINY.qsm.actor_lr)
-    assert hp["qsm.denoiser.hidden"].string_value == "[32, 32]" and hp["sim.num_humans"].number_value == 5
+    assert hp["learner.actor_lr"].number_value == pytest.approx(TINY.learner.actor_lr)
+    assert hp["learner.denoiser.hidden"].string_value == "[32, 32]" and hp["sim.num_humans"].number_value == 5
     assert set(hp) == set(training.flat_hparams(to_dict(TINY)))
     experiment = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"]).experiment
     assert {m.name.tag for m in experiment.metric_infos} == set(training.HPARAM_METRICS)
@@ -190,11 +193,11 @@ def test_resume_refuses_a_config_changed_since_the_checkpoint(reference_run, tmp
     run.mkdir()
     for name in ("config.yaml", "last.safetensors", "last.json", "last.replay.npz"):
         shutil.copy(reference_run[0] / name, run / name)
-    edited = dataclasses.replace(TINY, num_envs=8, qsm=dataclasses.replace(TINY.qsm, actor_lr=1e-3))
+    edited = dataclasses.replace(TINY, num_envs=8, learner=dataclasses.replace(TINY.learner, actor_lr=1e-3))
     (run / "config.yaml").write_text(to_yaml(edited))
     with pytest.raises(ValueError, match=r"config.yaml differs from the config last.safetensors was trained with: "
-                                         r"num_envs: checkpoint 4, config.yaml 8; qsm.actor_lr: checkpoint 0.0003, "
-                                         r"config.yaml 0.001\. Only num_episodes may change"):
+                                         r"learner.actor_lr: checkpoint 0.0003, config.yaml 0.001; num_envs: "
+                                         r"checkpoint 4, config.yaml 8\. Only num_episodes may change"):
         training.train(training.load_run_config(run), run, resume=True, progress=False)
     (run / "config.yaml").write_text(to_yaml(dataclasses.replace(TINY, num_episodes=30)))
     with pytest.raises(ValueError, match=r"num_episodes: checkpoint 40, config.yaml 30 \(the budget may only grow\)"):
@@ -280,17 +283,18 @@ def test_env_snapshots_from_before_per_pedestrian_speeds_restore_at_v_pref():
     assert np.all(fresh.state.human_speed == TINY.sim.human_v_pref)
 
 
-@pytest.mark.parametrize("algo", list(training.BASELINES))
+BASELINES = [name for name, spec in REGISTRY.items() if spec.learner != "QSM"]
+SMALL = GaussianConfig(hidden=(32, 32))
+BASELINE_PARAMS = {"awac": {"actor": SMALL}, "awr": {"refresh_every": 7, "window": 300}, "bc": {"actor": SMALL},
+                   "qvwr": {"actor": dataclasses.replace(SMALL, tanh_mean=False, fixed_std=0.4)},
+                   "cawr": {"actor": SMALL}}
+
+
+@pytest.mark.parametrize("algo", BASELINES)
 def test_baselines_train_in_the_same_loop_resume_exactly_and_ship_their_policy(tmp_path, algo):
-    small = GaussianConfig(hidden=(32, 32))
-    cfg = dataclasses.replace(TINY, algo=algo, checkpoint_every_episodes=10,
-                              critic_warm_start_updates=0 if algo == "bc" else 4,
-                              awac=dataclasses.replace(TINY.awac, actor=small),
-                              awr=dataclasses.replace(TINY.awr, refresh_every=7, window=300),
-                              bc=dataclasses.replace(TINY.bc, actor=small),
-                              qvwr=dataclasses.replace(TINY.qvwr, actor=dataclasses.replace(small, tanh_mean=False,
-                                                                                            fixed_std=0.4)),
-                              cawr=dataclasses.replace(TINY.cawr, actor=small))
+    params = REGISTRY[algo].config_class(**BASELINE_PARAMS.get(algo, {}))
+    cfg = dataclasses.replace(TINY, algo=algo, params=params, checkpoint_every_episodes=10,
+                              critic_warm_start_updates=0 if algo == "bc" else 4)
     training.train(dataclasses.replace(cfg, num_episodes=20), tmp_path / "short", progress=False)
     best = training.train(training.load_run_config(tmp_path / "short"), tmp_path / "short", resume=True,
                           progress=False, extend_to=cfg.num_episodes)
@@ -312,7 +316,7 @@ def test_baselines_train_in_the_same_loop_resume_exactly_and_ship_their_policy(t
         assert 0 < improved.mean() < 1  # the action gradient rewrote the memory rows it was given
         assert policy.noise_scale == 0.0  # evaluated with the posterior-mean chain, as it validated
     elif algo == "qvpo":  # acts by its critics, which the policy file carries
-        assert isinstance(policy, BestOfNPolicy) and policy.samples == cfg.qvpo.eval_samples
+        assert isinstance(policy, BestOfNPolicy) and policy.samples == cfg.params.eval_samples
         with pytest.raises(ValueError, match="guidance is not available"):
             api.make_policy(str(best), ("wall",))
         one, _ = api.evaluate(api.EvalSpec(policy=str(best), episodes=3))

@@ -663,9 +663,11 @@ def report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
 
 
 def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: int | None = None, out=None,
-          resume_dir=None, progress: bool = True, device: str = "cpu", raise_on_signal: bool = False) -> Path:
-    """Train a learner from a YAML config (algo None: the file's) or its shipped preset, or resume a run folder
-    (`episodes`: extend it). Returns best.safetensors, or last.safetensors when interrupted (with
+          resume_dir=None, progress: bool = True, device: str = "cpu", raise_on_signal: bool = False,
+          overrides=()) -> Path:
+    """Train a learner from a YAML config (algo None: the file's) or its shipped preset, with KEY=VALUE
+    `overrides` on top (`colson.config.parse_overrides`), or resume a run folder (`episodes`: extend it).
+    Returns best.safetensors, or last.safetensors when interrupted (with
     `raise_on_signal`, raises `colson.training.TrainingInterrupted` then instead; device: `resolve_device`)."""
     from colson import config as cfgmod
 
@@ -678,7 +680,7 @@ def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: in
                               device=device, raise_on_signal=raise_on_signal)
     if algo is None and config_path is None:
         algo = DEFAULT_ALGO
-    cfg = cfgmod.load_train_config(algo, config_path)  # algo None: the config file's own
+    cfg = cfgmod.load_train_config(algo, config_path, overrides)  # algo None: the config file's own
     cfg = cfgmod.with_overrides(cfg, seed=seed, episodes=episodes)  # refused here, before the trainer loads
     run = check_output_path(out, "out", folder=True) if out else Path("runs") / f"{cfg.algo}-seed{seed}"
     from colson import training

@@ -34,7 +34,11 @@ from safetensors.torch import save as st_save
 
 from colson.io import atomic_write_bytes, atomic_write_json, fsync_dir, remove_temp_files
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""Version 2 splits the training config's learner fields into `learner` and `params`."""
+READABLE_VERSIONS = (1, 2)
+"""Versions this colson loads: a version-1 sidecar's config is migrated as it is read (`TrainConfig.migrate`);
+the tensor layout is the same."""
 TENSOR_KEY = "__tensor__"
 
 
@@ -174,9 +178,9 @@ def _read_sidecar(side: Path, path: Path) -> dict:
         raise CheckpointError(f"checkpoint sidecar {side} holds a JSON {type(meta).__name__}, not an object; "
                               f"it is not the sidecar of a colson checkpoint")
     version = meta.get("format_version")
-    if version != FORMAT_VERSION:
-        raise CheckpointError(f"checkpoint {path} has format version {version!r}; this colson reads version "
-                              f"{FORMAT_VERSION}")
+    if version not in READABLE_VERSIONS:
+        raise CheckpointError(f"checkpoint {path} has format version {version!r}; this colson reads versions "
+                              f"{', '.join(map(str, READABLE_VERSIONS))}")
     return meta
 
 

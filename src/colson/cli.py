@@ -270,10 +270,14 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
               help="Continue the run in this folder from its last checkpoint.")
 @click.option("--progress/--no-progress", default=True)
 @_device_option("train")
+@click.argument("overrides", nargs=-1, metavar="[KEY=VALUE]...")
 @click.pass_context
-def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress, device):
+def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress, device, overrides):
     """Train a policy: Q-score matching (qsm), annealed QSM (qsm-a), or a baseline: DIPO (dipo), AWAC (awac),
     AWR (awr), BC (bc), QVPO (qvpo), QVWR (qvwr), CAWR (cawr, provisional).
+
+    KEY=VALUE pairs change config fields by their dotted names on top of --config (or the preset), checked as
+    the file is: `colson train --config configs/qsm-a-cpu.yaml learner.actor_lr=1e-4 sim.num_humans=10`.
 
     SIGINT (Ctrl-C) or SIGTERM writes a checkpoint to resume from and exits 130 or 143 (128 + the signal); one
     before the first checkpoint (during the pre-fill) leaves nothing to resume."""
@@ -283,6 +287,7 @@ def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress,
         options = {"algo": "--algo", "config_path": "--config", "seed": "--seed", "out": "--out"}
         given = [option for name, option in options.items()
                  if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT]
+        given += ["KEY=VALUE overrides"] if overrides else []
         if given:
             raise click.UsageError(f"--resume continues a run with its own config; leave out {', '.join(given)} "
                                    "(only --episodes, to extend it, --progress and --device apply)")
@@ -291,7 +296,7 @@ def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress,
     try:
         api.check_output_path(out, "--out", folder=True)
         path = api.train(algo, config_path, seed, episodes, out, resume_dir, progress, device=device,
-                         raise_on_signal=True)
+                         raise_on_signal=True, overrides=overrides)
     except TrainingInterrupted as stop:  # checkpoint written; exit as a shell expects of a signalled process
         click.echo(f"run folder: {stop.path.parent} (interrupted, resume with --resume)")
         sys.exit(stop.exit_code)

@@ -16,15 +16,8 @@ from pathlib import Path
 
 import yaml
 
-from colson.algos import ALGOS
-from colson.algos.awac import AWACConfig
-from colson.algos.awr import AWRConfig
-from colson.algos.bc import BCConfig
-from colson.algos.cawr import CAWRConfig
-from colson.algos.dipo import DIPOConfig
-from colson.algos.qsm import QSMConfig
-from colson.algos.qvpo import QVPOConfig
-from colson.algos.qvwr import QVWRConfig
+from colson.algos import ALGOS, learner_spec
+from colson.algos.common import LearnerConfig
 from colson.sim.state import MAX_SEED, SPLIT_SIZE, SimParams
 
 
@@ -123,7 +116,11 @@ def from_dict(data: dict, cls, where: str = ""):
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where or cls.__name__}: expected a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
+    if hasattr(cls, "migrate"):  # an older layout of the same config, e.g. a format-1 policy's sidecar
+        data = cls.migrate(data)
+    hints = dict(typing.get_type_hints(cls))
+    if hasattr(cls, "field_types"):  # fields whose type depends on another field's value
+        hints.update(cls.field_types(data))
     names = [f.name for f in dataclasses.fields(cls) if f.init]
     unknown = [k for k in data if k not in names]
     if unknown:
@@ -150,32 +147,95 @@ def to_yaml(obj) -> str:
     return yaml.safe_dump(to_dict(obj), sort_keys=False, default_flow_style=False)
 
 
-def from_yaml(source: str | Path, cls):
-    """YAML text or a path to a .yaml/.yml file -> dataclass `cls` (validated by its __post_init__)."""
+def from_yaml(source: str | Path, cls, overrides: dict | None = None):
+    """YAML text or a path to a .yaml/.yml file -> dataclass `cls` (validated by its __post_init__).
+
+    A file may name a `base:` (a path relative to it, or a name that `cls.named_base` knows, e.g. a preset) and
+    state only what differs: mappings merge key by key, anything else replaces. `overrides` (nested, e.g. from
+    `parse_overrides`) go on top, validated with the rest.
+    """
     if isinstance(source, Path) or (isinstance(source, str) and "\n" not in source
                                     and source.endswith((".yaml", ".yml"))):
         path = Path(source)
-        if not path.is_file():
-            raise FileNotFoundError(f"config file not found: {path}")
-        text, where = path.read_text(), f" in {path}"
+        data, where = _read_layers(path, cls, ()), f" in {path}"
     else:
-        text, where = source, ""
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ConfigError(f"invalid YAML{where}: {e}") from e
-    if data is None and where:  # an empty file is a mistake, not a request for the bare defaults
-        raise ConfigError(f"config file{where} is empty; give at least the keys that differ from the defaults")
+        try:
+            data, where, path = yaml.safe_load(source), "", None
+        except yaml.YAMLError as e:
+            raise ConfigError(f"invalid YAML: {e}") from e
+    if overrides:
+        data = merge(data or {}, overrides)
     if not where:
         return from_dict(data or {}, cls)
     try:
         return from_dict(data, cls)
     except ConfigError as e:  # name the file too: "configs/x.yaml: sim.gamma must be in (0, 1]; got 5.0"
-        raise ConfigError(f"{path}: {e}") from e
+        raise ConfigError(f"{path}{' with the overrides' if overrides else ''}: {e}") from e
+
+
+def _read_layers(path: Path, cls, seen: tuple[Path, ...]) -> dict:
+    """A config file's mapping with its `base:` chain merged underneath."""
+    if not path.is_file():
+        raise FileNotFoundError(f"config file not found: {path}")
+    if path.resolve() in seen:
+        chain = " -> ".join(str(p) for p in (*seen, path.resolve()))
+        raise ConfigError(f"config files name each other as base in a cycle: {chain}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"invalid YAML in {path}: {e}") from e
+    if data is None:  # an empty file is a mistake, not a request for the bare defaults
+        raise ConfigError(f"config file {path} is empty; give at least the keys that differ from the defaults")
+    if not isinstance(data, dict) or "base" not in data:
+        return data
+    data = dict(data)
+    base = data.pop("base")
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{path}: base must name a config file or a preset; got {base!r}")
+    if base.endswith((".yaml", ".yml")):
+        under = _read_layers(path.parent / base, cls, (*seen, path.resolve()))
+    elif hasattr(cls, "named_base"):
+        under = cls.named_base(base, where=f"{path}: base")
+    else:
+        raise ConfigError(f"{path}: base must be a .yaml file next to it; got {base!r}")
+    return merge(under, data)
+
+
+def merge(base: dict, over: dict) -> dict:
+    """`over` on top of `base`: nested mappings merge key by key, any other value replaces."""
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def parse_overrides(items) -> dict:
+    """["learner.actor_lr=1e-4", "sim.num_humans=10"] -> a nested mapping for `from_yaml(..., overrides=)`; each
+    value is read as YAML (numbers, true/false, [lists]), then checked by the config like a file's."""
+    out: dict = {}
+    for item in items:
+        key, sep, text = str(item).partition("=")
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise ConfigError(f"override {item!r} must be KEY=VALUE with a dotted key, e.g. learner.actor_lr=1e-4")
+        try:
+            value = yaml.safe_load(text) if text else ""
+        except yaml.YAMLError as e:
+            raise ConfigError(f"override {item!r}: its value is not YAML ({e})") from None
+        node = out
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {item!r} sets inside {part}, which another override set to a value")
+        node[leaf] = value
+    return out
 
 
 def replace(obj, **changes):
-    """dataclasses.replace that also accepts dotted names: replace(cfg, **{"qsm.batch_size": 64})."""
+    """dataclasses.replace that also accepts dotted names: replace(cfg, **{"learner.batch_size": 64})."""
     nested: dict[str, dict] = {}
     flat = {}
     for key, value in changes.items():
@@ -215,31 +275,24 @@ def _non_finite_field(obj, prefix: str = "") -> tuple[str, float] | None:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One training run: environment, algorithm, loop. Defaults are the shipped QSM-A CPU configuration."""
+    """One training run: environment, learner, loop. Defaults are the shipped QSM-A CPU configuration.
+
+    The learner's hyperparameters come in two parts: `learner`, what every learner shares (networks, learning
+    rates, target rate, batch), and `params`, the learner's own config class (`colson.algos.REGISTRY[algo]`).
+    The discount is the task's, `sim.gamma`.
+    """
 
     algo: str = "qsm-a"
-    """qsm (fixed alpha) or qsm-a (alpha annealed linearly; for these two a label, the alpha fields decide), or
-    the baselines dipo, awac, awr, bc, qvpo, qvwr and cawr."""
+    """A name of `colson.algos.REGISTRY`: qsm (fixed alpha) or qsm-a (alpha annealed linearly; for these two a
+    label, the alpha fields decide), or the baselines dipo, awac, awr, bc, qvpo, qvwr and cawr."""
     seed: int = 0
     """Seeds networks, sampling, minibatches and the training case range."""
     sim: SimParams = field(default_factory=SimParams)
     """Training episode distribution (paper: visible circle crossing, 5 ORCA pedestrians)."""
-    qsm: QSMConfig = field(default_factory=QSMConfig)
-    """Network shapes, learning rates, batch size, discount and QSM's alpha; the baselines share all but alpha."""
-    dipo: DIPOConfig = field(default_factory=DIPOConfig)
-    """DIPO's own fields (used only with algo dipo)."""
-    awac: AWACConfig = field(default_factory=AWACConfig)
-    """AWAC's own fields and Gaussian policy (used only with algo awac)."""
-    awr: AWRConfig = field(default_factory=AWRConfig)
-    """AWR's own fields, V network and Gaussian policy (used only with algo awr)."""
-    bc: BCConfig = field(default_factory=BCConfig)
-    """BC's own fields and Gaussian policy (used only with algo bc)."""
-    qvpo: QVPOConfig = field(default_factory=QVPOConfig)
-    """QVPO's own fields (used only with algo qvpo)."""
-    qvwr: QVWRConfig = field(default_factory=QVWRConfig)
-    """QVWR's (QWR's) own fields and Gaussian policy (used only with algo qvwr)."""
-    cawr: CAWRConfig = field(default_factory=CAWRConfig)
-    """CAWR's own fields and Gaussian policy (used only with algo cawr)."""
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    """Network shapes, learning rates, target rate and batch size, shared by every learner."""
+    params: typing.Any = None
+    """The learner's own hyperparameters, an instance of REGISTRY[algo]'s config class (None: its defaults)."""
     num_episodes: int = 100_000
     """Online training episodes (paper: 100,000), counted after the pre-fill."""
     prefill_episodes: int = 2000
@@ -270,14 +323,18 @@ class TrainConfig:
     """Episodes in the running success rate shown on the progress bar."""
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {self.algo!r}")
+        config_class = learner_spec(self.algo).config_class
+        if self.params is None:
+            object.__setattr__(self, "params", config_class())
+        elif not isinstance(self.params, config_class):
+            raise ValueError(f"params must be a {config_class.__name__} for algo {self.algo}; "
+                             f"got {type(self.params).__name__}")
         found = _non_finite_field(self)  # every learner's numbers, whatever its own checks let through
         if found:
             raise ValueError(f"{found[0]} must be a finite number; got {found[1]!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
             raise ValueError(f"seed must be an integer in 0..{MAX_SEED}; got {self.seed!r}")
-        for name, cls in (("sim", SimParams), ("qsm", QSMConfig)):
+        for name, cls in (("sim", SimParams), ("learner", LearnerConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name} must be a {cls.__name__}; got {type(getattr(self, name)).__name__}")
         for name in ("num_episodes", "prefill_episodes", "val_every_episodes", "critic_warm_start_updates"):
@@ -290,21 +347,68 @@ class TrainConfig:
         upe = self.updates_per_episode
         if isinstance(upe, bool) or not isinstance(upe, (int, float)) or not math.isfinite(upe) or upe < 0:
             raise ValueError(f"updates_per_episode must be a finite number >= 0; got {upe!r}")
-        if self.algo == "bc" and self.critic_warm_start_updates:
-            raise ValueError(f"critic_warm_start_updates must be 0 for algo bc (BC has no critic); "
+        if not learner_spec(self.algo).critic and self.critic_warm_start_updates:
+            raise ValueError(f"critic_warm_start_updates must be 0 for algo {self.algo} (it has no critic); "
                              f"got {self.critic_warm_start_updates}")
-        if self.replay_capacity < self.qsm.batch_size:  # every learner draws its minibatches of qsm.batch_size
-            raise ValueError(f"replay_capacity must be >= qsm.batch_size ({self.qsm.batch_size}, the learners' "
-                             f"minibatch size); got {self.replay_capacity}")
+        if self.replay_capacity < self.learner.batch_size:  # every learner draws minibatches of this size
+            raise ValueError(f"replay_capacity must be >= learner.batch_size ({self.learner.batch_size}, the "
+                             f"learners' minibatch size); got {self.replay_capacity}")
         if self.val_episodes > SPLIT_SIZE["val"]:
             raise ValueError(f"val_episodes must be <= {SPLIT_SIZE['val']} (the val split's size); "
                              f"got {self.val_episodes}")
 
+    @staticmethod
+    def named_base(name: str, where: str = "base") -> dict:
+        """`base: qsm-a` in a config file: the shipped preset of that learner."""
+        try:
+            return to_dict(preset(name))
+        except ValueError as e:
+            raise ConfigError(f"{where}: a file next to it (.yaml) or a preset, one of {', '.join(ALGOS)}; "
+                              f"got {name!r}") from None
+
+    @staticmethod
+    def field_types(data: dict) -> dict:
+        """`params` takes the config class of the learner that `algo` names."""
+        try:
+            return {"params": learner_spec(data.get("algo", "qsm-a")).config_class}
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+
+    @staticmethod
+    def migrate(data: dict) -> dict:
+        """A format-1 config (one `qsm` section holding the shared fields, QSM's alpha and the learner's
+        discount, and a section per baseline) -> today's `learner` / `params` split; today's passes through."""
+        if "qsm" not in data or "learner" in data:
+            return data
+        data = dict(data)
+        algo = data.get("algo", "qsm-a")
+        shared = dict(data.pop("qsm") or {})
+        own = {k: shared.pop(k) for k in FORMAT1_QSM_ONLY if k in shared}
+        gamma = shared.pop("gamma", None)
+        sim_gamma = (data.get("sim") or {}).get("gamma", SimParams().gamma)
+        if gamma is not None and gamma != sim_gamma:
+            raise ConfigError(f"qsm.gamma ({gamma}) differs from sim.gamma ({sim_gamma}) in a format-1 config; "
+                              f"the learner's discount is now the task's, sim.gamma: set both alike")
+        sections = {name: data.pop(name) for name in FORMAT1_SECTIONS if name in data}
+        data["learner"] = shared
+        if algo in ("qsm", "qsm-a"):
+            data["params"] = own
+        elif algo in sections:
+            data["params"] = sections[algo]
+        return data
+
+
+FORMAT1_QSM_ONLY = ("alpha_start", "alpha_end", "alpha_anneal_episodes")
+"""The fields of a format-1 `qsm` section that were QSM's own."""
+
+FORMAT1_SECTIONS = ("dipo", "awac", "awr", "bc", "qvpo", "qvwr", "cawr")
+"""The per-baseline sections of a format-1 config."""
+
 
 CPU_BUDGET = {
     "num_envs": 128,
-    "qsm.batch_size": 128,
-    "qsm.target_sampling_steps": 10,
+    "learner.batch_size": 128,
+    "learner.target_sampling_steps": 10,
 }
 """Where the shipped configs leave the paper / QSM-code defaults so that 100k episodes fit in under 3 hours on
 the 2-core CPU: a 128-batch instead of 256 (about 40 vs 70 ms per update) and a 10-step respaced chain for the
@@ -312,33 +416,19 @@ critic target's bootstrap action only (acting, validation and evaluation keep T 
 batched chain while collecting. Numbers in benchmarks/train_throughput.py."""
 
 
-ALGO_LOOP = {
-    "bc": {"num_episodes": 5000, "updates_per_episode": 6.0, "val_every_episodes": 500},
-    "awr": {"updates_per_episode": 4.0},
-}
-"""Loop fields of the baselines' presets. BC learns from the pre-fill only, so its online episodes only pace its
-updates and validations: 30,000 minibatches of 128 are about 50 passes over the 2000 demonstration episodes
-(CrowdNav's imitation learning runs 50 epochs). AWR takes 4 updates (1 V and 5 policy steps each) per ~45-step
-episode, near its code's 200 V and 1000 policy steps per 2048 samples."""
-
-
 def preset(algo: str) -> TrainConfig:
-    """The shipped configuration of `algo`; configs/<algo>.yaml is its dump."""
-    if algo not in ALGOS:
-        raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
-    cfg = replace(TrainConfig(algo=algo), **CPU_BUDGET)
-    if algo == "qsm":  # fixed alpha = 400
-        cfg = replace(cfg, **{"qsm.alpha_start": cfg.qsm.alpha_end})
-    if algo in ALGO_LOOP:
-        cfg = replace(cfg, **ALGO_LOOP[algo])
-    return cfg
+    """The shipped configuration of `algo`: the defaults, the CPU budget and the registry entry's own changes;
+    configs/<algo>.yaml is its dump."""
+    return replace(replace(TrainConfig(algo=algo), **CPU_BUDGET), **learner_spec(algo).preset)
 
 
-def load_train_config(algo: str, config_path: str | Path | None = None) -> TrainConfig:
-    """A YAML file if given, else the shipped preset of `algo`; `algo` must match the file's."""
+def load_train_config(algo: str | None, config_path: str | Path | None = None, overrides=()) -> TrainConfig:
+    """A YAML file if given (with its `base:` chain), else the shipped preset of `algo`; `algo` must match the
+    file's. `overrides`: KEY=VALUE strings (`parse_overrides`) on top, validated as the file is."""
+    extra = parse_overrides(overrides)
     if config_path is None:
-        return preset(algo)
-    cfg = from_yaml(Path(config_path), TrainConfig)
+        return from_yaml(to_yaml(preset(algo)), TrainConfig, overrides=extra) if extra else preset(algo)
+    cfg = from_yaml(Path(config_path), TrainConfig, overrides=extra)
     if algo is not None and cfg.algo != algo:
         raise ConfigError(f"config {config_path} is for algo {cfg.algo!r}, not {algo!r}")
     return cfg
@@ -351,5 +441,6 @@ def with_overrides(cfg: TrainConfig, seed: int | None = None, episodes: int | No
         changes["seed"] = seed
     if episodes is not None:
         changes["num_episodes"] = episodes
-        changes["qsm.alpha_anneal_episodes"] = max(1, episodes)
+        if hasattr(cfg.params, "alpha_anneal_episodes"):
+            changes["params.alpha_anneal_episodes"] = max(1, episodes)
     return replace(cfg, **changes) if changes else cfg

@@ -268,7 +268,7 @@ def parse_grid(spec: dict, base_dir: Path | None = None) -> Grid:
 
 
 def _parse_train(spec: dict, seeds: list[int], cpus, base_dir: Path | None) -> Grid:
-    from colson.config import ALGOS
+    from colson.algos import ALGOS
 
     algos = _choices("methods", _as_list(spec, "methods", []), ALGOS)
     config = spec.get("config")

@@ -2,9 +2,10 @@
 
 `load_policy("qsm-a")` / `load_policy("qsm")` load the shipped policies from `src/colson/pretrained/`;
 any other argument is a path to a `.safetensors` checkpoint (an actor file such as a run's best.safetensors, or
-a full training checkpoint such as last.safetensors). The checkpoint's training config decides the class:
-`DiffusionPolicy` (qsm, qsm-a, dipo), `BestOfNPolicy` (qvpo: a diffusion policy that acts by its critics) or
-`GaussianPolicy` (awac, awr, bc, qvwr, cawr).
+a full training checkpoint such as last.safetensors). The family of the learner that trained it
+(`colson.algos.REGISTRY`) decides the class: `DiffusionPolicy` ("diffusion": qsm, qsm-a, dipo), `BestOfNPolicy`
+("best-of-n", qvpo: a diffusion policy that acts by its critics) or `GaussianPolicy` ("gaussian": awac, awr, bc,
+qvwr, cawr).
 
 `act` takes a `colson.sim.state.Observation`, or the Gymnasium observation of colson.envs (the single env's
 dict, returning (2,), or the vector env's batched dict, returning (B, 2)).
@@ -22,11 +23,10 @@ import numpy as np
 import torch
 
 from colson import checkpoint as ckpt
-from colson.algos import GAUSSIAN_ALGOS
-from colson.algos.common import action_to_velocity, obs_to_tensors
+from colson.algos import learner_spec
+from colson.algos.common import act_diffusion, act_gaussian, action_to_velocity, obs_to_tensors
 from colson.algos.qvpo import best_of_n
 from colson.config import TrainConfig, from_dict
-from colson.nets.compiled import critic_rows, gaussian_mean_rows
 from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
 from colson.nets.gaussian import GaussianActor
@@ -186,10 +186,10 @@ def _load_actor(path: Path) -> tuple[DiffusionActor | GaussianActor, TrainConfig
     actor_state = state.get("actor") if "actor" in state else state.get("algo", {}).get("actor")
     if actor_state is None:
         raise ckpt.CheckpointError(f"{path} holds no actor weights")
-    if cfg.algo in GAUSSIAN_ALGOS:
-        actor = GaussianActor(getattr(cfg, cfg.algo).actor, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)  # its section
+    if learner_spec(cfg.algo).family == "gaussian":
+        actor = GaussianActor(cfg.params.actor, cfg.learner.gnn, ROBOT_DIM, HUMAN_DIM, 2)
     else:
-        actor = DiffusionActor(cfg.qsm.denoiser, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
+        actor = DiffusionActor(cfg.learner.denoiser, cfg.learner.gnn, ROBOT_DIM, HUMAN_DIM, 2)
     ckpt.load_module(actor, actor_state, "actor", path)
     return actor, cfg, state
 
@@ -199,7 +199,7 @@ def _load_critic(path: Path, cfg: TrainConfig, state: dict) -> TwinCritic:
     critic_state = state.get("critic") if "critic" in state else state.get("algo", {}).get("critic")
     if critic_state is None:
         raise ckpt.CheckpointError(f"{path} holds no critic weights, which a {cfg.algo} policy acts by")
-    critic = TwinCritic(cfg.qsm.critic, cfg.qsm.gnn, ROBOT_DIM, HUMAN_DIM, 2)
+    critic = TwinCritic(cfg.learner.critic, cfg.learner.gnn, ROBOT_DIM, HUMAN_DIM, 2)
     ckpt.load_module(critic, critic_state, "critic", path)
     return critic
 
@@ -220,7 +220,7 @@ class DiffusionPolicy(_TrainedPolicy):
                  noise_scale: float = 1.0, num_threads: int | None = 1):
         super().__init__(actor, config, name, num_threads)
         self.noise_scale = float(noise_scale)
-        self.exploration_std = float(config.qsm.exploration_std)
+        self.exploration_std = float(config.learner.exploration_std)
         self.generator = torch.Generator()
         self.reseed(seed)
 
@@ -239,7 +239,7 @@ class DiffusionPolicy(_TrainedPolicy):
     @classmethod
     def _from_parts(cls, actor: DiffusionActor, cfg: TrainConfig, seed: int, name: str) -> "DiffusionPolicy":
         # Each learner is evaluated as it validates: DIPO with the posterior-mean chain, QSM with DDPM noise.
-        noise_scale = cfg.dipo.eval_noise_scale if cfg.algo == "dipo" else 1.0
+        noise_scale = getattr(cfg.params, "eval_noise_scale", 1.0)
         return cls(actor, cfg, seed=seed, name=name, noise_scale=noise_scale)
 
     def act(self, obs: Observation | Mapping, guidance: Sequence[GuidanceTerm] | None = None,
@@ -262,15 +262,10 @@ class DiffusionPolicy(_TrainedPolicy):
             (B, 2) float64 world-frame velocities in m/s, |v| <= v_pref; (2,) for a single env's dict.
         """
         obs, single = _as_observation(obs)
-        t = self._inputs(obs)
-        # Guided sampling differentiates through the chain, which inference tensors cannot do.
-        with torch.no_grad() if guidance else torch.inference_mode():
-            a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise,
-                                  guidance=guidance, noise_scale=self.noise_scale, sampler=sampler,
-                                  row_exact=row_exact)
-            if not deterministic and self.exploration_std > 0:
-                a = (a + self.exploration_std * torch.randn(a.shape, generator=self.generator)).clamp(-1, 1)
-        v = _finite_action(action_to_velocity(a.detach().numpy().astype(np.float64), self.v_pref), self.name)
+        a = act_diffusion(self.actor, self._inputs(obs), self.generator, noise=noise, guidance=guidance,
+                          noise_scale=self.noise_scale, sampler=sampler, row_exact=row_exact,
+                          exploration_std=0.0 if deterministic else self.exploration_std)
+        v = _finite_action(action_to_velocity(a.numpy().astype(np.float64), self.v_pref), self.name)
         return v[0] if single else v
 
 
@@ -292,12 +287,7 @@ class GaussianPolicy(_TrainedPolicy):
             raise ValueError(f"guidance applies to diffusion policies only; {self.name} is a Gaussian policy "
                              f"({self.config.algo})")
         obs, single = _as_observation(obs)
-        t = self._inputs(obs)
-        if row_exact:
-            a = np.clip(gaussian_mean_rows(self.actor, t.robot.numpy(), t.humans.numpy(), t.mask.numpy()), -1, 1)
-        else:
-            with torch.inference_mode():
-                a = self.actor.mean(t.robot, t.humans, t.mask).clamp(-1.0, 1.0).numpy()  # a no-op for tanh means
+        a = act_gaussian(self.actor, self._inputs(obs), deterministic=True, row_exact=row_exact)
         v = _finite_action(action_to_velocity(a.astype(np.float64), self.v_pref), self.name)
         return v[0] if single else v
 
@@ -313,7 +303,7 @@ class BestOfNPolicy(DiffusionPolicy):
                  name: str = "qvpo", num_threads: int | None = 1):
         super().__init__(actor, config, seed=seed, name=name, num_threads=num_threads)
         self.critic = critic.eval().requires_grad_(False)
-        self.samples = int(config.qvpo.eval_samples)
+        self.samples = int(config.params.eval_samples)
 
     def act(self, obs: Observation | Mapping, guidance: Sequence[GuidanceTerm] | None = None,
             deterministic: bool = True, noise: torch.Tensor | None = None, sampler=None,
@@ -324,20 +314,9 @@ class BestOfNPolicy(DiffusionPolicy):
             raise ValueError(f"guidance is not available for {self.name} ({self.config.algo}), whose action is the "
                              f"best of several chains by Q")
         obs, single = _as_observation(obs)
-        t = self._inputs(obs)
-        if not row_exact:
-            with torch.inference_mode():
-                best = best_of_n(self.actor, self.critic, t, self.samples, generator=self.generator,
-                                 noise=noise).numpy()
-        else:
-            n, b = self.samples, obs.batch_size
-            with torch.inference_mode():
-                a = self.actor.sample(t.robot, t.humans, t.mask, generator=self.generator, noise=noise, repeats=n,
-                                      noise_scale=self.noise_scale, row_exact=True).numpy()  # (B n, A)
-            inputs = (t.robot.numpy(), t.humans.numpy(), t.mask.numpy())
-            q = np.minimum(critic_rows(self.critic.q1, *inputs, a, repeats=n),
-                           critic_rows(self.critic.q2, *inputs, a, repeats=n)).reshape(b, n)
-            best = a.reshape(b, n, -1)[np.arange(b), q.argmax(axis=1)]  # (B, A)
+        with torch.inference_mode():
+            best = best_of_n(self.actor, self.critic, self._inputs(obs), self.samples, generator=self.generator,
+                             noise=noise, noise_scale=self.noise_scale, row_exact=row_exact).numpy()
         v = _finite_action(action_to_velocity(best.astype(np.float64), self.v_pref), self.name)
         return v[0] if single else v
 
@@ -346,9 +325,10 @@ def policy_from_checkpoint(path: str | Path, seed: int = 0, name: str | None = N
     """`GaussianPolicy`, `BestOfNPolicy` or `DiffusionPolicy`, as the checkpoint's training config says."""
     path = Path(path)
     actor, cfg, state = _load_actor(path)
-    if isinstance(actor, GaussianActor):
+    family = learner_spec(cfg.algo).family
+    if family == "gaussian":
         return GaussianPolicy(actor, cfg, name=name or path.stem)
-    if cfg.algo == "qvpo":
+    if family == "best-of-n":
         return BestOfNPolicy(actor, _load_critic(path, cfg, state), cfg, seed=seed, name=name or path.stem)
     return DiffusionPolicy._from_parts(actor, cfg, seed, name or path.stem)
 

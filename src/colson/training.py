@@ -5,10 +5,9 @@
               -> for every finished episode, `updates_per_episode` learner steps on uniform minibatches
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
 
-The learner (`make_learner`: `colson.algos.qsm.QSM` or a baseline of `BASELINES`, e.g. `colson.algos.dipo.DIPO`
-or `colson.algos.qvwr.QVWR`) supplies the loop interface (`colson.algos.common.LearnerBase`): act,
-train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its
-state. An OFFLINE learner (BC) plays the online episodes without storing them: it learns from the pre-fill
+The learner (`make_learner`: the class that `colson.algos.REGISTRY[cfg.algo]` names, e.g. `colson.algos.qsm.QSM`
+or `colson.algos.dipo.DIPO`) supplies the loop interface (`colson.algos.common.LearnerBase`): act,
+train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its state. An OFFLINE learner (BC) plays the online episodes without storing them: it learns from the pre-fill
 only, and its episodes are its learning curve.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
@@ -28,7 +27,7 @@ Signals: SIGINT or SIGTERM during the loop finishes the env step, writes last.sa
 returns that path, or with `raise_on_signal` raises `TrainingInterrupted` (the CLI exits 128 + the signal: 130, 143).
 
 TensorBoard (out_dir/tb): the scalars under train/ and val/, and once at the start of a run the resolved config as
-text ("config") and as hparams (dotted keys, e.g. qsm.actor_lr), so runs compare in the HParams tab.
+text ("config") and as hparams (dotted keys, e.g. learner.actor_lr), so runs compare in the HParams tab.
 
 Model selection uses only the val split (cases 0..val_episodes-1 of colson.sim.state's val range, disjoint from
 the test cases): `best.safetensors` is the actor with the highest val success rate (ties: fewer collisions,
@@ -52,22 +51,14 @@ import numpy as np
 import torch
 
 from colson import checkpoint as ckpt
-from colson.algos.common import (ObsSpec, ReplayBuffer, action_to_velocity, make_batch, obs_to_tensors, pad_humans,
-                                 returns_to_go, transition_columns, velocity_to_action)
-from colson.algos.awac import AWAC
-from colson.algos.awr import AWR
-from colson.algos.bc import BC
-from colson.algos.cawr import CAWR
-from colson.algos.dipo import DIPO
-from colson.algos.qsm import QSM
-from colson.algos.qvpo import QVPO
-from colson.algos.qvwr import QVWR
+from colson.algos import learner_spec
+from colson.algos.common import (LearnerBase, ObsSpec, ReplayBuffer, action_to_velocity, make_batch, obs_to_tensors,
+                                 pad_humans, returns_to_go, transition_columns, velocity_to_action)
 from colson.config import ConfigError, TrainConfig, from_dict, from_yaml, to_dict, to_yaml
 from colson.io import atomic_write_text, folder_lock, remove_temp_files
 from colson.sim.env import BatchedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
 
-Learner = QSM | DIPO | AWAC | AWR | BC | QVPO | QVWR | CAWR
 
 CSV_FIELDS = ("episodes", "env_steps", "updates", "wall_s", "episodes_per_s", "alpha", "success_rate",
               "collision_rate", "timeout_rate", "episode_steps", "critic_loss", "score_loss", "q1", "target_q",
@@ -159,7 +150,7 @@ def restore_env(env: BatchedCrowdEnv, saved: dict[str, torch.Tensor]) -> tuple[O
 
 
 @torch.inference_mode()
-def validate(algo: Learner, cfg: TrainConfig) -> dict[str, float]:
+def validate(algo: LearnerBase, cfg: TrainConfig) -> dict[str, float]:
     """One episode on each of the first `val_episodes` val cases with the full chain, no exploration noise."""
     n = cfg.val_episodes
     env = BatchedCrowdEnv(cfg.sim, n, seed=0, split="val", first_case=0)
@@ -193,7 +184,7 @@ def validate(algo: Learner, cfg: TrainConfig) -> dict[str, float]:
 # Files
 
 
-def save_policy(path: Path, algo: Learner, cfg: TrainConfig, extra: dict) -> Path:
+def save_policy(path: Path, algo: LearnerBase, cfg: TrainConfig, extra: dict) -> Path:
     """Actor checkpoint (with the critics for learners that act by Q) loadable by colson.policy.load_policy."""
     weights = {"actor": algo.eval_actor.state_dict()}
     if algo.eval_critic is not None:
@@ -202,7 +193,7 @@ def save_policy(path: Path, algo: Learner, cfg: TrainConfig, extra: dict) -> Pat
                      {"kind": "policy", "config": to_dict(cfg), **extra})
 
 
-def _save_training(path: Path, algo: Learner, cfg: TrainConfig, loop: LoopState, rng: np.random.Generator,
+def _save_training(path: Path, algo: LearnerBase, cfg: TrainConfig, loop: LoopState, rng: np.random.Generator,
                    env: BatchedCrowdEnv, episode_ids: np.ndarray, recent: deque, replay: ReplayBuffer) -> Path:
     state = {"algo": algo.state_dict(), "env": env_state(env, episode_ids)}
     meta = {"kind": "training", "config": to_dict(cfg),
@@ -311,15 +302,9 @@ class _Signals:
 # The loop
 
 
-BASELINES = {"dipo": DIPO, "qvpo": QVPO, "awac": AWAC, "awr": AWR, "bc": BC, "qvwr": QVWR, "cawr": CAWR}
-"""Baseline learner classes by algo; each takes the shared `qsm` section and its own section of the same name."""
-
-
-def make_learner(cfg: TrainConfig, spec: ObsSpec, device: str = "cpu") -> Learner:
-    """The learner of `cfg.algo` (QSM for qsm and qsm-a, else `BASELINES`), freshly initialised from `cfg.seed`."""
-    if cfg.algo in BASELINES:
-        return BASELINES[cfg.algo](cfg.qsm, getattr(cfg, cfg.algo), spec, seed=cfg.seed, device=device)
-    return QSM(cfg.qsm, spec, seed=cfg.seed, device=device)
+def make_learner(cfg: TrainConfig, spec: ObsSpec, device: str = "cpu") -> LearnerBase:
+    """The learner of `cfg.algo` (its REGISTRY entry), freshly initialised from `cfg.seed`."""
+    return learner_spec(cfg.algo).learner_class(cfg.learner, cfg.params, spec, seed=cfg.seed, device=device)
 
 
 def _store(replay: ReplayBuffer, obs: Observation, action: np.ndarray, reward, next_obs: Observation, terminated,
@@ -339,7 +324,7 @@ def _terminal(cfg: TrainConfig, terminated: np.ndarray, truncated: np.ndarray) -
 
 
 def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
-             episode_ids: np.ndarray, loop: LoopState, algo: Learner) -> Observation:
+             episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
     """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
     done = 0
     v_pref = cfg.sim.robot_v_pref
@@ -359,7 +344,7 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
     return obs
 
 
-def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
+def _warm_start_critic(algo: LearnerBase, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
     """Regress the critics onto the pre-filled demonstrations' discounted returns, then as many actor steps
     (QSM: the score network fitted to the warm critics, Eq. 6 at the starting alpha; the baselines: behaviour
     cloning of the demonstrations), so that the first online episodes already follow them. No-op with 0 updates.
@@ -369,10 +354,10 @@ def _warm_start_critic(algo: Learner, replay: ReplayBuffer, cfg: TrainConfig, rn
     rows = replay.get(np.arange(len(replay)))
     returns = returns_to_go(rows["reward"], rows["episode_id"], rows["step_idx"], algo.discount)
     for _ in range(cfg.critic_warm_start_updates):
-        idx = rng.integers(0, len(replay), cfg.qsm.batch_size)
+        idx = rng.integers(0, len(replay), cfg.learner.batch_size)
         algo.critic_warm_start(make_batch(replay.get(idx)), torch.as_tensor(returns[idx], dtype=torch.float32))
     for _ in range(cfg.critic_warm_start_updates):
-        batch = replay.sample(cfg.qsm.batch_size, rng)
+        batch = replay.sample(cfg.learner.batch_size, rng)
         algo.actor_warm_start(batch.obs, batch.action)
 
 
@@ -613,7 +598,7 @@ def _log_row(loop: LoopState, recent: deque, sums: dict, n: int, ep_steps: list,
     return row
 
 
-def _validate_and_select(algo: Learner, cfg: TrainConfig, loop: LoopState, best_path: Path, val_log: _CsvLog,
+def _validate_and_select(algo: LearnerBase, cfg: TrainConfig, loop: LoopState, best_path: Path, val_log: _CsvLog,
                          writer, bar) -> None:
     val = validate(algo, cfg)
     key = [val["val_success"], -val["val_collision"], -val["val_time"]]

@@ -6,35 +6,51 @@ import numpy as np
 import pytest
 import torch
 
-from colson.algos.awac import AWAC, AWACConfig
-from colson.algos.awr import AWR, AWRConfig
-from colson.algos.bc import BC, BCConfig
-from colson.algos.cawr import CAWR, CAWRConfig
+from colson.algos import REGISTRY
+from colson.algos.awac import AWACConfig
+from colson.algos.awr import AWRConfig
+from colson.algos.bc import BCConfig
+from colson.algos.cawr import CAWRConfig
 from colson.algos.common import ObsSpec, ReplayBuffer, transition_columns
-from colson.algos.dipo import DIPO, DIPOConfig
-from colson.algos.qsm import QSM
-from colson.algos.qvpo import QVPO, QVPOConfig
-from colson.algos.qvwr import QVWR, QVWRConfig
+from colson.algos.dipo import DIPOConfig
+from colson.algos.qsm import QSMConfig
+from colson.algos.qvpo import QVPOConfig
+from colson.algos.qvwr import QVWRConfig
 from colson.nets.gaussian import GaussianConfig
 from tests.algos.test_qsm import TINY, _batch, _obs
 
 torch.set_num_threads(1)
 
-LEARNERS = {
-    "qsm": lambda cfg, seed: QSM(cfg, ObsSpec(), seed=seed),
-    "dipo": lambda cfg, seed: DIPO(cfg, DIPOConfig(action_gradient_steps=3), ObsSpec(), seed=seed),
-    "awac": lambda cfg, seed: AWAC(cfg, AWACConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
-    "awr": lambda cfg, seed: AWR(cfg, AWRConfig(actor=GaussianConfig(hidden=(32, 32), tanh_mean=False, fixed_std=0.4),
-                                                refresh_every=10), ObsSpec(), seed=seed),
-    "qvpo": lambda cfg, seed: QVPO(cfg, QVPOConfig(train_samples=4, eval_samples=3, entropy_samples=2), ObsSpec(),
-                                   seed=seed),
-    "bc": lambda cfg, seed: BC(cfg, BCConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
-    "qvwr": lambda cfg, seed: QVWR(cfg, QVWRConfig(actor=GaussianConfig(hidden=(32, 32), tanh_mean=False,
-                                                                      fixed_std=0.4), target_sync_every=5),
-                                   ObsSpec(), seed=seed),
-    "cawr": lambda cfg, seed: CAWR(cfg, CAWRConfig(actor=GaussianConfig(hidden=(32, 32))), ObsSpec(), seed=seed),
+SMALL = GaussianConfig(hidden=(32, 32))
+PARAMS = {
+    "qsm": QSMConfig(alpha_start=400.0),
+    "qsm-a": QSMConfig(),
+    "dipo": DIPOConfig(action_gradient_steps=3),
+    "awac": AWACConfig(actor=SMALL),
+    "awr": AWRConfig(actor=GaussianConfig(hidden=(32, 32), tanh_mean=False, fixed_std=0.4), refresh_every=10),
+    "qvpo": QVPOConfig(train_samples=4, eval_samples=3, entropy_samples=2),
+    "bc": BCConfig(actor=SMALL),
+    "qvwr": QVWRConfig(actor=GaussianConfig(hidden=(32, 32), tanh_mean=False, fixed_std=0.4), target_sync_every=5),
+    "cawr": CAWRConfig(actor=SMALL),
 }
-WITH_CRITIC = [name for name in LEARNERS if name != "bc"]
+"""Each registered learner's own config, small enough for a test: the one entry a new learner adds here."""
+
+
+def make(name: str, seed: int, shared=TINY):
+    """The registered learner `name` on the tiny shared config."""
+    return REGISTRY[name].learner_class(shared, PARAMS[name], ObsSpec(), seed=seed)
+
+
+LEARNERS = list(REGISTRY)
+
+
+def test_every_registered_learner_has_a_test_entry_and_its_config_class():
+    assert set(PARAMS) == set(REGISTRY)
+    for name, spec in REGISTRY.items():
+        assert type(PARAMS[name]) is spec.config_class, name
+
+
+WITH_CRITIC = [name for name, spec in REGISTRY.items() if spec.critic]
 
 
 def replay_for(learner, n=64, seed=0) -> ReplayBuffer:
@@ -54,7 +70,7 @@ def replay_for(learner, n=64, seed=0) -> ReplayBuffer:
 def test_same_seed_gives_identical_steps_and_actions(name):
     runs = []
     for _ in range(2):
-        learner = LEARNERS[name](TINY, 7)
+        learner = make(name, 7)
         replay, rng = replay_for(learner), np.random.default_rng(0)
         metrics = [learner.train_step(replay, rng) for _ in range(3)]
         runs.append((metrics, learner.act(_obs(4))))
@@ -64,10 +80,10 @@ def test_same_seed_gives_identical_steps_and_actions(name):
 
 @pytest.mark.parametrize("name", LEARNERS)
 def test_state_round_trip_gives_identical_actions_and_steps(name):
-    a = LEARNERS[name](TINY, 1)
+    a = make(name, 1)
     replay = replay_for(a)
     a.train_step(replay, np.random.default_rng(0))
-    b = LEARNERS[name](TINY, 2)
+    b = make(name, 2)
     b.load_state_dict(a.state_dict())
     np.testing.assert_array_equal(a.act(_obs(8)), b.act(_obs(8)))
     np.testing.assert_array_equal(a.act(_obs(8), deterministic=True), b.act(_obs(8), deterministic=True))
@@ -77,7 +93,7 @@ def test_state_round_trip_gives_identical_actions_and_steps(name):
 
 @pytest.mark.parametrize("name", WITH_CRITIC)
 def test_steps_on_a_fixed_replay_stay_finite_and_lower_the_critic_loss(name):
-    learner = LEARNERS[name](replace(TINY, critic_lr=3e-3), 0)
+    learner = make(name, 0, replace(TINY, critic_lr=3e-3))
     replay, rng = replay_for(learner, n=32), np.random.default_rng(0)
     steps = [learner.train_step(replay, rng) for _ in range(100)]
     assert all(np.isfinite(v) for m in steps for v in m.values())
@@ -88,7 +104,7 @@ def test_steps_on_a_fixed_replay_stay_finite_and_lower_the_critic_loss(name):
 
 
 def test_replay_put_overwrites_only_the_given_rows_of_one_column_and_checks_its_arguments():
-    learner = LEARNERS["dipo"](TINY, 0)
+    learner = make("dipo", 0)
     replay = replay_for(learner, n=16)
     before = {k: v[:16].copy() for k, v in replay.data.items()}
     replay.put("memory_action", np.array([2, 5]), np.full((2, 2), 0.5))

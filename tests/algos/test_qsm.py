@@ -7,6 +7,7 @@ from torch import nn
 
 from colson.algos.common import (ObsSpec, ObsTensors, ReplayBuffer, action_to_velocity, make_batch,
                                  transition_columns, velocity_to_action)
+from colson.algos.common import LearnerConfig
 from colson.algos.qsm import QSM, QSMConfig
 from colson.nets.critic import CriticConfig
 from colson.nets.denoiser import DenoiserConfig
@@ -14,8 +15,8 @@ from colson.nets.gnn import GNNConfig
 
 torch.set_num_threads(1)  # two intra-op threads on the shared 2-core machine are erratic
 
-TINY = QSMConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(32, 32), num_steps=20),
-                 critic=CriticConfig(hidden=(32, 32)), batch_size=32, target_sampling_steps=5)
+TINY = LearnerConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(32, 32), num_steps=20),
+                     critic=CriticConfig(hidden=(32, 32)), batch_size=32, target_sampling_steps=5)
 
 
 def _obs(b, n=3, seed=0):
@@ -64,13 +65,13 @@ class _KnownTwin(nn.Module):
 
 def test_qsm_sign_convention_concentrates_actions_at_the_q_maximum():
     """eps_theta is regressed onto -alpha grad Q, so the reverse chain climbs Q; more alpha, tighter at a*."""
-    cfg = QSMConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(64, 64), num_steps=100),
-                    critic=CriticConfig(hidden=(8,)), actor_lr=3e-3)
+    cfg = LearnerConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(64, 64), num_steps=100),
+                        critic=CriticConfig(hidden=(8,)), actor_lr=3e-3)
     a_star = torch.tensor([0.5, -0.3])
     obs = _obs(128, seed=1)
     spreads = []
     for alpha in (1.0, 30.0, 300.0):
-        algo = QSM(cfg, ObsSpec(), seed=0)
+        algo = QSM(cfg, QSMConfig(), ObsSpec(), seed=0)
         algo.critic = _KnownTwin(a_star)
         algo.alpha = alpha
         g = torch.Generator().manual_seed(0)
@@ -93,7 +94,7 @@ def test_alpha_is_annealed_linearly_over_episodes():
 
 
 def test_updates_stay_finite_and_lower_the_critic_loss_on_a_fixed_batch():
-    algo = QSM(replace(TINY, critic_lr=3e-3), ObsSpec(), seed=0)
+    algo = QSM(replace(TINY, critic_lr=3e-3), QSMConfig(), ObsSpec(), seed=0)
     batch = _batch()
     losses = [algo.update(batch)["critic_loss"] for _ in range(60)]
     assert all(np.isfinite(losses))
@@ -103,7 +104,7 @@ def test_updates_stay_finite_and_lower_the_critic_loss_on_a_fixed_batch():
 def test_same_seed_gives_identical_updates_and_actions():
     runs = []
     for _ in range(2):
-        algo = QSM(TINY, ObsSpec(), seed=7)
+        algo = QSM(TINY, QSMConfig(), ObsSpec(), seed=7)
         metrics = [algo.update(_batch(seed=i)) for i in range(3)]
         runs.append((metrics, algo.act(_obs(4))))
     assert runs[0][0] == runs[1][0]
@@ -111,19 +112,19 @@ def test_same_seed_gives_identical_updates_and_actions():
 
 
 def test_state_dict_round_trip_gives_identical_actions():
-    a = QSM(TINY, ObsSpec(), seed=1)
+    a = QSM(TINY, QSMConfig(), ObsSpec(), seed=1)
     a.update(_batch())
-    b = QSM(TINY, ObsSpec(), seed=2)
+    b = QSM(TINY, QSMConfig(), ObsSpec(), seed=2)
     b.load_state_dict(a.state_dict())
     np.testing.assert_array_equal(a.act(_obs(8)), b.act(_obs(8)))
     assert a.update(_batch(seed=3)) == b.update(_batch(seed=3))
 
 
 def test_target_uses_the_discount_and_mask():
-    algo = QSM(TINY, ObsSpec(dt=0.25, v_pref=1.0), seed=0)
+    algo = QSM(TINY, QSMConfig(), ObsSpec(dt=0.25, v_pref=1.0), seed=0)
     assert algo.discount == pytest.approx(0.9 ** 0.25)
     with pytest.raises(ValueError, match="target_sampling_steps"):
-        QSMConfig(target_sampling_steps=101)
+        LearnerConfig(target_sampling_steps=101)
 
 
 def test_action_mapping_scales_then_clips_to_the_disc():
@@ -170,7 +171,7 @@ def test_returns_to_go_on_interleaved_episodes():
 def test_critic_warm_start_fits_returns_and_syncs_targets():
     from colson.algos.common import ObsSpec, make_batch
 
-    algo = QSM(QSMConfig(batch_size=32), ObsSpec())
+    algo = QSM(LearnerConfig(batch_size=32), QSMConfig(), ObsSpec())
     rng = np.random.default_rng(0)
     rows = {"robot": rng.normal(size=(32, 5)).astype(np.float32),
             "humans": rng.normal(size=(32, 3, 4)).astype(np.float32), "mask": np.ones((32, 3), bool),
@@ -189,8 +190,8 @@ def test_critic_warm_start_fits_returns_and_syncs_targets():
 
 
 def test_averaged_actor_follows_eq_9_and_leaves_training_unchanged():
-    plain = QSM(TINY, ObsSpec(), seed=3)
-    avg = QSM(replace(TINY, actor_ema_tau=0.25), ObsSpec(), seed=3)
+    plain = QSM(TINY, QSMConfig(), ObsSpec(), seed=3)
+    avg = QSM(replace(TINY, actor_ema_tau=0.25), QSMConfig(), ObsSpec(), seed=3)
     assert plain.eval_actor is plain.actor and avg.eval_actor is avg.actor_avg
     expected = [p.detach().clone() for p in avg.actor.parameters()]
     for i in range(3):
@@ -201,7 +202,7 @@ def test_averaged_actor_follows_eq_9_and_leaves_training_unchanged():
     gen = lambda: torch.Generator().manual_seed(5)  # noqa: E731
     np.testing.assert_array_equal(plain.act(_obs(4), generator=gen()), avg.act(_obs(4), generator=gen()))
     assert not np.array_equal(avg.act(_obs(4), generator=gen()), avg.act(_obs(4), generator=gen(), averaged=True))
-    restored = QSM(replace(TINY, actor_ema_tau=0.25), ObsSpec(), seed=9)
+    restored = QSM(replace(TINY, actor_ema_tau=0.25), QSMConfig(), ObsSpec(), seed=9)
     restored.load_state_dict(avg.state_dict())
     np.testing.assert_array_equal(restored.act(_obs(4), generator=gen(), averaged=True),
                                   avg.act(_obs(4), generator=gen(), averaged=True))

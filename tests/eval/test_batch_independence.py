@@ -1,11 +1,13 @@
 """A case's record is the same bits whatever its batch, its worker and the cases beside it, for every policy kind."""
 
+import dataclasses
 import functools
 
 import numpy as np
 import pytest
 import torch
 
+from colson.algos.qvpo import QVPOConfig
 from colson.api import make_policy
 from colson.config import TrainConfig
 from colson.eval.rollouts import TrainedRobot, evaluate, run_episodes
@@ -64,7 +66,7 @@ def _config():
 def test_gaussian_policy():
     torch.manual_seed(0)
     cfg = _config()
-    actor = GaussianActor(GaussianConfig(hidden=(64, 64)), cfg.qsm.gnn)
+    actor = GaussianActor(GaussianConfig(hidden=(64, 64)), cfg.learner.gnn)
     torch.nn.init.normal_(actor.mean_head.weight, std=0.3)
     _check(TrainedRobot(GaussianPolicy(actor, cfg)), SimParams(num_humans=10))
 
@@ -73,9 +75,10 @@ def test_qvpo_best_of_n():
     torch.manual_seed(1)
     cfg = _config()
     base = load_policy("qsm-a")
-    critic = TwinCritic(CriticConfig(hidden=(32, 32)), cfg.qsm.gnn)
-    policy = BestOfNPolicy(base.actor, critic, base.config)
-    policy.samples = 4
+    critic = TwinCritic(CriticConfig(hidden=(32, 32)), cfg.learner.gnn)
+    config = dataclasses.replace(base.config, algo="qvpo", params=QVPOConfig(eval_samples=4))
+    policy = BestOfNPolicy(base.actor, critic, config)
+    assert policy.samples == 4
     _check(GuidedDiffusionRobot(policy), SimParams(num_humans=5), big=32)
 
 

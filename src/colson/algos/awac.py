@@ -2,7 +2,7 @@
 
 Paper: A. Nair, A. Gupta, M. Dalal, S. Levine, "AWAC: Accelerating Online Reinforcement Learning with Offline
 Datasets", 2020 (arXiv 2006.09359). Reference code read, not copied: rlkit's `awac_trainer.py` and its MuJoCo
-example. Specification: ../shared/reference/algorithms.md, Sec. 2.5.
+example, whose values AWACConfig takes.
 
 Objects: a Gaussian actor pi (own GNN, tanh mean, state-independent std; `colson.nets.gaussian`), twin critics
 with Polyak targets (the same critics as QSM's). One `train_step` on a replay batch (s, a, r, s', m):
@@ -29,9 +29,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from colson.algos.common import (Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer, fit_critics,
+from colson.algos.common import (Batch, GaussianLearner, LearnerConfig, ObsSpec, ObsTensors, ReplayBuffer, fit_critics,
                                  polyak, regress_critics)
-from colson.algos.qsm import QSMConfig
 from colson.nets.critic import TwinCritic
 from colson.nets.gaussian import GaussianActor, GaussianConfig
 
@@ -39,7 +38,7 @@ from colson.nets.gaussian import GaussianActor, GaussianConfig
 @dataclass(frozen=True)
 class AWACConfig:
     """AWAC's own hyperparameters (rlkit MuJoCo values). Critic, encoder shape, critic learning rate, batch
-    size, gamma and tau come from the shared `qsm` section of the training config."""
+    size and tau come from the shared `learner` section of the training config (the discount from `sim`)."""
 
     actor: GaussianConfig = field(default_factory=GaussianConfig)
     """Policy MLP."""
@@ -64,7 +63,7 @@ class AWAC(GaussianLearner):
     STATE = ("actor", "critic", "critic_targ", "actor_opt", "critic_opt")
     """Modules and optimisers in the checkpoint (`LearnerBase.state_dict`)."""
 
-    def __init__(self, cfg: QSMConfig, awac: AWACConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+    def __init__(self, cfg: LearnerConfig, awac: AWACConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         dims = self._setup(cfg, obs_spec, seed, device)
         self.awac = awac
         self.actor = GaussianActor(awac.actor, cfg.gnn, *dims).to(self.device)

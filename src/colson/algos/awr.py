@@ -2,7 +2,7 @@
 
 Paper: X. B. Peng, A. Kumar, G. Zhang, S. Levine, "Advantage-Weighted Regression: Simple and Scalable Off-Policy
 Reinforcement Learning", 2019 (arXiv 1910.00177). Reference code read, not copied: `xbpeng/awr`
-(learning/awr_agent.py). Specification: ../shared/reference/algorithms.md, Sec. 2.4.
+(learning/awr_agent.py), whose values AWRConfig takes.
 
 Objects: a Gaussian actor pi (own GNN, linear mean, fixed sigma; `colson.nets.gaussian`) and a state-value
 network V (own GNN, ReLU MLP; `colson.nets.critic.ValueNet`), both trained by SGD with momentum. AWR is
@@ -39,16 +39,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer, make_batch
-from colson.algos.qsm import QSMConfig
+from colson.algos.common import Batch, GaussianLearner, LearnerConfig, ObsSpec, ObsTensors, ReplayBuffer, make_batch
 from colson.nets.critic import CriticConfig, ValueNet
 from colson.nets.gaussian import GaussianActor, GaussianConfig
 
 
 @dataclass(frozen=True)
 class AWRConfig:
-    """AWR's own hyperparameters (AWR code values). Encoder shape, batch size and gamma come from the shared
-    `qsm` section of the training config."""
+    """AWR's own hyperparameters (AWR code values). Encoder shape and batch size come from the shared
+    `learner` section of the training config (the discount from `sim`)."""
 
     actor: GaussianConfig = field(default_factory=lambda: GaussianConfig(hidden=(128, 64), tanh_mean=False,
                                                                           fixed_std=0.4))
@@ -126,7 +125,7 @@ class AWR(GaussianLearner):
     STATE = ("actor", "value", "actor_opt", "value_opt")
     """Modules and optimisers in the checkpoint; the current window's rows, returns and weights are added."""
 
-    def __init__(self, cfg: QSMConfig, awr: AWRConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+    def __init__(self, cfg: LearnerConfig, awr: AWRConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         robot_dim, human_dim, action_dim = self._setup(cfg, obs_spec, seed, device)
         self.awr = awr
         self.actor = GaussianActor(awr.actor, cfg.gnn, robot_dim, human_dim, action_dim).to(self.device)

@@ -1,8 +1,8 @@
 """BC: behaviour cloning of the ORCA demonstrations with a Gaussian policy (a COLSON baseline).
 
 The paper's BC row learns from "the 2000-episode ORCA dataset" alone, with no reward and no interaction.
-Specification: ../shared/reference/algorithms.md, Sec. 2.8 (its details are not published; the choices below
-are colson's). One `train_step` on a minibatch (s, a) of the demonstrations:
+Its details are not published; the choices below are colson's. One `train_step` on a minibatch (s, a) of the
+demonstrations:
 
     (1) L_pi = -mean_B log pi(a | s),    pi(a | s) = N(tanh(mu(s)), diag sigma^2)       maximum likelihood
 
@@ -21,14 +21,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from colson.algos.common import Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer
-from colson.algos.qsm import QSMConfig
+from colson.algos.common import Batch, GaussianLearner, LearnerConfig, ObsSpec, ObsTensors, ReplayBuffer
 from colson.nets.gaussian import GaussianActor, GaussianConfig
 
 
 @dataclass(frozen=True)
 class BCConfig:
-    """BC's own hyperparameters. Encoder shape and batch size come from the shared `qsm` section."""
+    """BC's own hyperparameters. Encoder shape and batch size come from the shared `learner` section."""
 
     actor: GaussianConfig = field(default_factory=GaussianConfig)
     """Policy MLP (the AWAC policy's shape, so that the two Gaussian baselines differ only in their loss)."""
@@ -48,7 +47,7 @@ class BC(GaussianLearner):
     OFFLINE = True
     """The loop does not store this learner's own transitions: it learns from the pre-fill only."""
 
-    def __init__(self, cfg: QSMConfig, bc: BCConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+    def __init__(self, cfg: LearnerConfig, bc: BCConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         dims = self._setup(cfg, obs_spec, seed, device)
         self.bc = bc
         self.actor = GaussianActor(bc.actor, cfg.gnn, *dims).to(self.device)

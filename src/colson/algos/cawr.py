@@ -2,7 +2,7 @@
 
 The paper cites CAWR to W. Zhang, N. Liu, Y. Zhang, "Learn to Navigate Maplessly with Varied LiDAR
 Configurations: A Support Point-Based Approach", IEEE RA-L 6(2), 2021, without stating its update; no code
-or equations for it could be found (../shared/reference/algorithms.md, Sec. 2.7). This is therefore colson's
+or equations for it could be found. This is therefore colson's
 construction, labelled provisional: the AWR family's clipped exponential weights, with the advantage taken
 from the shared twin critics (a Q-based AWR, as the name reads) instead of AWR's V network and returns.
 
@@ -29,15 +29,15 @@ from dataclasses import dataclass, field
 import torch
 
 from colson.algos.awac import AWAC, AWACConfig
-from colson.algos.common import ObsSpec, ObsTensors
-from colson.algos.qsm import QSMConfig
+from colson.algos.common import LearnerConfig, ObsSpec, ObsTensors
 from colson.nets.gaussian import GaussianConfig
 
 
 @dataclass(frozen=True)
 class CAWRConfig:
     """CAWR's own hyperparameters (AWR's weights, AWAC's policy and optimiser). Critic, encoder shape, critic
-    learning rate, batch size, gamma and tau come from the shared `qsm` section of the training config."""
+    learning rate, batch size and tau come from the shared `learner` section of the training config (the
+    discount from `sim`)."""
 
     actor: GaussianConfig = field(default_factory=GaussianConfig)
     """Policy MLP (AWAC's)."""
@@ -67,7 +67,7 @@ class CAWRConfig:
 class CAWR(AWAC):
     """CAWR learner: AWAC's networks and steps with the weights of Eqs. (4)-(5)."""
 
-    def __init__(self, cfg: QSMConfig, cawr: CAWRConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+    def __init__(self, cfg: LearnerConfig, cawr: CAWRConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         super().__init__(cfg, AWACConfig(actor=cawr.actor, actor_lr=cawr.actor_lr, weight_decay=cawr.weight_decay),
                          obs_spec, seed, device)
         self.cawr = cawr

@@ -6,11 +6,14 @@ Plain functions and one buffer class; every algorithm writes its own update.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
+from colson.nets.critic import CriticConfig
+from colson.nets.denoiser import DenoiserConfig
+from colson.nets.gnn import GNNConfig
 from colson.sim.state import HUMAN_DIM, ROBOT_DIM, Observation
 
 
@@ -25,11 +28,70 @@ class ObsSpec:
     """Env step (s); the per-step discount is gamma ** (dt * v_pref), CrowdNav's convention."""
     v_pref: float = 1.0
     """Robot speed bound (m/s); also the action scale."""
+    gamma: float = 0.9
+    """The task's discount per second at v_pref = 1 (SimParams.gamma): the one the learners bootstrap with and
+    the one the return metric is computed with."""
+
+    @property
+    def discount(self) -> float:
+        """Per-step discount gamma ** (dt * v_pref)."""
+        return self.gamma ** (self.dt * self.v_pref)
 
     @classmethod
     def from_sim(cls, params) -> "ObsSpec":
         """Build from a `colson.sim.state.SimParams`."""
-        return cls(dt=params.dt, v_pref=params.robot_v_pref)
+        return cls(dt=params.dt, v_pref=params.robot_v_pref, gamma=params.gamma)
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """What every learner shares (TrainConfig.learner): networks, learning rates, target rate, batch, the
+    diffusion actor's exploration and target chain. Each learner's own fields are its `TrainConfig.params`."""
+
+    gnn: GNNConfig = field(default_factory=GNNConfig)
+    """Encoder shape (the actor and each critic get their own copy)."""
+    denoiser: DenoiserConfig = field(default_factory=DenoiserConfig)
+    """Noise network and chain (T = 100) of the diffusion learners."""
+    critic: CriticConfig = field(default_factory=CriticConfig)
+    """Q-head shape."""
+    tau: float = 0.005
+    """Polyak rate of the target critics."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor (encoder and noise network)."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of both critics."""
+    batch_size: int = 256
+    """Replay minibatch size."""
+    exploration_std: float = 0.1
+    """Std of the Gaussian added to sampled actions while collecting (then clipped to [-1, 1])."""
+    target_action_noise: float = 0.1
+    """Std of the Gaussian added to the bootstrap action a' (the QSM code adds the exploration noise there too)."""
+    target_sampling_steps: int = 100
+    """Denoising steps of the chain that draws a' for the critic target (respaced VP chain, the only place a
+    shorter chain is allowed; acting and evaluation always use the full T)."""
+    actor_ema_tau: float = 0.0
+    """Polyak rate of an averaged copy of the actor that validation and the saved policy use; the online actor
+    alone acts and learns, so the training run itself is unchanged. 0: no copy (QSM has none; DIPO and QVPO act
+    with one)."""
+
+    def __post_init__(self) -> None:
+        for name in ("actor_lr", "critic_lr"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and v > 0):
+                raise ValueError(f"{name} must be a number > 0; got {v!r}")
+        if not (isinstance(self.tau, (int, float)) and 0 < self.tau <= 1):
+            raise ValueError(f"tau must be in (0, 1]; got {self.tau!r}")
+        if not (isinstance(self.actor_ema_tau, (int, float)) and 0 <= self.actor_ema_tau <= 1):
+            raise ValueError(f"actor_ema_tau must be a number in [0, 1] (0: off); got {self.actor_ema_tau!r}")
+        for name in ("exploration_std", "target_action_noise"):
+            if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be a number >= 0; got {getattr(self, name)!r}")
+        if isinstance(self.batch_size, bool) or not (isinstance(self.batch_size, int) and self.batch_size >= 1):
+            raise ValueError(f"batch_size must be an integer >= 1; got {self.batch_size!r}")
+        steps = self.target_sampling_steps
+        if isinstance(steps, bool) or not (isinstance(steps, int) and 1 <= steps <= self.denoiser.num_steps):
+            raise ValueError(f"target_sampling_steps must be an integer in 1..denoiser.num_steps "
+                             f"({self.denoiser.num_steps}); got {steps!r}")
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -295,6 +357,42 @@ def regress_critics(critic, critic_targ, optimiser, batch: Batch, returns: torch
     return float(loss)
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# Acting: one path per policy family, taken by the learners' `act` (collection, validation) and by
+# `colson.policy` (evaluation, deployment); QVPO's best-of-N is `colson.algos.qvpo.best_of_n`.
+
+
+def act_diffusion(actor, obs: ObsTensors, generator: torch.Generator, *, noise: torch.Tensor | None = None,
+                  guidance=None, noise_scale: float = 1.0, exploration_std: float = 0.0, sampler=None,
+                  row_exact: bool = False) -> torch.Tensor:
+    """(B, A) actions in [-1, 1] of a `DiffusionActor`: its full chain (`DiffusionActor.sample`; guidance,
+    noise_scale, sampler and row_exact as there), plus N(0, exploration_std^2) noise clipped to the box when
+    exploring."""
+    kwargs = {} if sampler is None else {"sampler": sampler}
+    # Guided sampling differentiates through the chain, which inference tensors cannot do.
+    with torch.no_grad() if guidance else torch.inference_mode():
+        a = actor.sample(obs.robot, obs.humans, obs.mask, generator=generator, noise=noise, guidance=guidance,
+                         noise_scale=noise_scale, row_exact=row_exact, **kwargs)
+        if exploration_std > 0:
+            a = (a + exploration_std * torch.randn(a.shape, generator=generator)).clamp_(-1.0, 1.0)
+    return a.detach()
+
+
+def act_gaussian(actor, obs: ObsTensors, *, deterministic: bool = True, generator: torch.Generator | None = None,
+                 row_exact: bool = False) -> np.ndarray:
+    """(B, A) float32 actions in [-1, 1] of a `GaussianActor`: its mean clipped to the box when `deterministic`
+    (a no-op for a tanh mean; row by row with `row_exact`, `colson.nets.compiled`), else a clipped draw."""
+    if deterministic and row_exact:
+        from colson.nets.compiled import gaussian_mean_rows
+
+        mean = gaussian_mean_rows(actor, obs.robot.numpy(), obs.humans.numpy(), obs.mask.numpy())
+        return np.clip(mean, -1, 1).astype(np.float32, copy=False)
+    with torch.inference_mode():
+        mean = actor.mean(obs.robot, obs.humans, obs.mask)
+        a = mean.clamp(-1.0, 1.0) if deterministic else actor.sample(mean, generator)
+    return a.numpy().astype(np.float32, copy=False)
+
+
 class LearnerBase:
     """Plumbing shared by the learners of the training loop (`colson.training`); the math stays in each file.
 
@@ -311,13 +409,13 @@ class LearnerBase:
     """True for learners that learn from the pre-filled demonstrations only (BC): the loop stores none of the
     transitions they play."""
 
-    def _setup(self, cfg, obs_spec: "ObsSpec", seed: int, device: str) -> tuple[int, int, int]:
-        """Config, spec, device, discount, sampling generator and update count; seeds torch's global RNG for the
-        networks the learner builds next. Returns the (robot, human, action) feature sizes."""
+    def _setup(self, cfg: LearnerConfig, obs_spec: "ObsSpec", seed: int, device: str) -> tuple[int, int, int]:
+        """Shared config, spec, device, discount, sampling generator and update count; seeds torch's global RNG
+        for the networks the learner builds next. Returns the (robot, human, action) feature sizes."""
         self.cfg = cfg
         self.spec = obs_spec
         self.device = torch.device(device)
-        self.discount = cfg.gamma ** (obs_spec.dt * obs_spec.v_pref)
+        self.discount = obs_spec.discount
         self.generator = torch.Generator().manual_seed(seed + 1)
         self.num_updates = 0
         torch.manual_seed(seed)  # network initialisation
@@ -370,11 +468,8 @@ class GaussianLearner(LearnerBase):
         if guidance:
             raise ValueError(f"guidance applies to diffusion policies only, not to {type(self).__name__}'s Gaussian "
                              f"policy")
-        with torch.inference_mode():
-            mean = self.actor.mean(obs.robot, obs.humans, obs.mask)
-            gen = self.generator if generator is None else generator
-            a = mean.clamp(-1.0, 1.0) if deterministic else self.actor.sample(mean, gen)
-        return a.numpy().astype(np.float32, copy=False)
+        return act_gaussian(self.actor, obs, deterministic=deterministic,
+                            generator=self.generator if generator is None else generator)
 
     def actor_warm_start(self, s: ObsTensors, a: torch.Tensor) -> dict[str, float]:
         """One maximum-likelihood step on demonstrations (behaviour cloning), with the learner's `actor_opt`."""

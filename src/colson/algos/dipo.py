@@ -2,7 +2,7 @@
 
 Paper: L. Yang, Z. Huang, F. Lei, Y. Zhong, Y. Yang, C. Fang, S. Wen, B. Zhou, Z. Lin, "Policy Representation via
 Diffusion Probability Model for Reinforcement Learning", 2023 (arXiv 2305.13122). Reference code read, not
-copied: `BellmanTimeHut/DIPO` (agent/DiPo.py). Specification: ../shared/reference/algorithms.md, Sec. 2.2.
+copied: `BellmanTimeHut/DIPO` (agent/DiPo.py); the hyperparameters are the code's defaults (DIPOConfig).
 
 Objects: the diffusion actor (own GNN, the same network and T-step chain as QSM's), its Polyak target actor, twin
 critics with Polyak targets, and the diffusion memory: the replay column `memory_action`, one improved action per
@@ -36,9 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer, fit_critics,
-                                 make_batch, polyak, regress_critics)
-from colson.algos.qsm import QSMConfig
+from colson.algos.common import (Batch, LearnerBase, LearnerConfig, ObsSpec, ObsTensors, ReplayBuffer,
+                                 act_diffusion, fit_critics, make_batch, polyak, regress_critics)
 from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
 from colson.nets.schedule import GuidanceTerm, q_sample
@@ -50,8 +49,8 @@ ACTION_OPTIMIZERS = ("adam", "ascent")
 
 @dataclass(frozen=True)
 class DIPOConfig:
-    """DIPO's own hyperparameters (DIPO code defaults). Networks, learning rates, batch size, gamma, tau and the
-    target chain length come from the shared `qsm` section of the training config; its alpha fields are unused."""
+    """DIPO's own hyperparameters (DIPO code defaults). Networks, learning rates, batch size, tau and the
+    target chain length come from the shared `learner` section of the training config."""
 
     action_lr: float = 0.03
     """Adam learning rate of the action gradient (4)."""
@@ -97,7 +96,7 @@ class DIPO(LearnerBase):
     STATE = ("actor", "actor_targ", "critic", "critic_targ", "actor_opt", "critic_opt")
     """Modules and optimisers in the checkpoint (`LearnerBase.state_dict`)."""
 
-    def __init__(self, cfg: QSMConfig, dipo: DIPOConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+    def __init__(self, cfg: LearnerConfig, dipo: DIPOConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         dims = self._setup(cfg, obs_spec, seed, device)
         self.dipo = dipo
         self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)
@@ -123,12 +122,9 @@ class DIPO(LearnerBase):
             averaged: bool = False) -> np.ndarray:
         """Actions from the online actor's full chain: DDPM noise while training, `eval_noise_scale` when
         `deterministic` (validation). `averaged` is accepted for the loop's sake; DIPO ships the online actor."""
-        gen = self.generator if generator is None else generator
-        scale = self.dipo.eval_noise_scale if deterministic else 1.0
-        with torch.no_grad() if guidance else torch.inference_mode():
-            a = self.actor.sample(obs.robot, obs.humans, obs.mask, generator=gen, noise=noise, guidance=guidance,
-                                  noise_scale=scale)
-        return a.detach().numpy().astype(np.float32, copy=False)
+        a = act_diffusion(self.actor, obs, self.generator if generator is None else generator, noise=noise,
+                          guidance=guidance, noise_scale=self.dipo.eval_noise_scale if deterministic else 1.0)
+        return a.numpy().astype(np.float32, copy=False)
 
     # ----------------------------------------------------------------------------------------------------------
     def train_step(self, replay: ReplayBuffer, rng: np.random.Generator) -> dict[str, float]:

@@ -37,79 +37,38 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer, fit_critics, polyak,
-                                 regress_critics)
-from colson.nets.critic import CriticConfig, TwinCritic
-from colson.nets.denoiser import DenoiserConfig, DiffusionActor
-from colson.nets.gnn import GNNConfig
+from colson.algos.common import (Batch, LearnerBase, LearnerConfig, ObsSpec, ObsTensors, ReplayBuffer,
+                                 act_diffusion, fit_critics, polyak, regress_critics)
+from colson.nets.critic import TwinCritic
+from colson.nets.denoiser import DiffusionActor
 from colson.nets.schedule import GuidanceTerm, q_sample
 
 
 @dataclass(frozen=True)
 class QSMConfig:
-    """QSM / QSM-A hyperparameters and network shapes. Defaults: QSM-A as in COLSON."""
+    """QSM's own hyperparameters, alpha's schedule (the shared ones are `LearnerConfig`). Defaults: QSM-A as in
+    COLSON."""
 
-    gnn: GNNConfig = field(default_factory=GNNConfig)
-    """Encoder shape (the actor and each critic get their own copy)."""
-    denoiser: DenoiserConfig = field(default_factory=DenoiserConfig)
-    """Noise network and chain (T = 100)."""
-    critic: CriticConfig = field(default_factory=CriticConfig)
-    """Q-head shape."""
     alpha_start: float = 1.0
     """alpha at episode 0 (QSM-A: 1; fixed-alpha QSM: set equal to alpha_end)."""
     alpha_end: float = 400.0
     """alpha once annealing is over (paper: 400 for QSM and QSM-A)."""
     alpha_anneal_episodes: int = 100_000
     """Finished training episodes over which alpha goes linearly from alpha_start to alpha_end."""
-    gamma: float = 0.9
-    """Discount per second at v_pref = 1 (CrowdNav); per step gamma ** (dt * v_pref)."""
-    tau: float = 0.005
-    """Polyak rate of the target critics."""
-    actor_lr: float = 3e-4
-    """Adam learning rate of the actor (encoder and noise network)."""
-    critic_lr: float = 3e-4
-    """Adam learning rate of both critics."""
-    batch_size: int = 256
-    """Replay minibatch size."""
-    exploration_std: float = 0.1
-    """Std of the Gaussian added to sampled actions while collecting (then clipped to [-1, 1])."""
-    target_action_noise: float = 0.1
-    """Std of the Gaussian added to the bootstrap action a' (the QSM code adds the exploration noise there too)."""
-    target_sampling_steps: int = 100
-    """Denoising steps of the chain that draws a' for the critic target (respaced VP chain, the only place a
-    shorter chain is allowed; acting and evaluation always use the full T)."""
-    actor_ema_tau: float = 0.0
-    """Polyak rate of an averaged copy of the actor, Eq. (9), that validation and the saved policy use; the
-    online actor alone acts and learns, so the training run itself is unchanged. 0: no copy (QSM has none;
-    DIPO and QVPO act with one)."""
 
     def __post_init__(self) -> None:
-        for name in ("alpha_start", "alpha_end", "actor_lr", "critic_lr", "gamma"):
+        for name in ("alpha_start", "alpha_end"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v > 0):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and v > 0):
                 raise ValueError(f"{name} must be a number > 0; got {v!r}")
-        if not 0 < self.gamma <= 1:
-            raise ValueError(f"gamma must be in (0, 1]; got {self.gamma}")
-        if not 0 < self.tau <= 1:
-            raise ValueError(f"tau must be in (0, 1]; got {self.tau}")
-        if not (isinstance(self.actor_ema_tau, (int, float)) and 0 <= self.actor_ema_tau <= 1):
-            raise ValueError(f"actor_ema_tau must be a number in [0, 1] (0: off); got {self.actor_ema_tau!r}")
-        for name in ("exploration_std", "target_action_noise"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0; got {getattr(self, name)}")
-        if not (isinstance(self.alpha_anneal_episodes, int) and self.alpha_anneal_episodes >= 1):
-            raise ValueError(f"alpha_anneal_episodes must be an integer >= 1; got {self.alpha_anneal_episodes!r}")
-        if not (isinstance(self.batch_size, int) and self.batch_size >= 1):
-            raise ValueError(f"batch_size must be an integer >= 1; got {self.batch_size!r}")
-        steps = self.target_sampling_steps
-        if not (isinstance(steps, int) and 1 <= steps <= self.denoiser.num_steps):
-            raise ValueError(f"target_sampling_steps must be an integer in 1..denoiser.num_steps "
-                             f"({self.denoiser.num_steps}); got {steps!r}")
+        n = self.alpha_anneal_episodes
+        if isinstance(n, bool) or not (isinstance(n, int) and n >= 1):
+            raise ValueError(f"alpha_anneal_episodes must be an integer >= 1; got {n!r}")
 
     def alpha_at(self, episodes: int) -> float:
         """Eq. (8): the linearly annealed alpha after `episodes` finished training episodes."""
@@ -123,8 +82,9 @@ class QSM(LearnerBase):
     STATE = ("actor", "critic", "critic_targ", "actor_opt", "critic_opt")
     """Modules and optimisers in the checkpoint, beside alpha and the optional averaged actor."""
 
-    def __init__(self, cfg: QSMConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+    def __init__(self, cfg: LearnerConfig, qsm: QSMConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         dims = self._setup(cfg, obs_spec, seed, device)
+        self.qsm = qsm
         self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)
         self.critic = TwinCritic(cfg.critic, cfg.gnn, *dims).to(self.device)
         self.critic_targ = copy.deepcopy(self.critic).requires_grad_(False)
@@ -132,7 +92,7 @@ class QSM(LearnerBase):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, foreach=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
         self.target_schedule = self.actor.schedule.respace(cfg.target_sampling_steps)
-        self.alpha = cfg.alpha_at(0)
+        self.alpha = qsm.alpha_at(0)
 
     # ----------------------------------------------------------------------------------------------------------
     @property
@@ -157,14 +117,10 @@ class QSM(LearnerBase):
         Returns:
             (B, A) float32 actions in [-1, 1].
         """
-        gen = self.generator if generator is None else generator
-        actor = self.eval_actor if averaged else self.actor
-        # Guided sampling differentiates through the chain, which inference tensors cannot do.
-        with torch.no_grad() if guidance else torch.inference_mode():
-            a = actor.sample(obs.robot, obs.humans, obs.mask, generator=gen, noise=noise, guidance=guidance)
-            if not deterministic and self.cfg.exploration_std > 0:
-                a = (a + self.cfg.exploration_std * torch.randn(a.shape, generator=gen)).clamp_(-1.0, 1.0)
-        return a.detach().numpy().astype(np.float32, copy=False)
+        a = act_diffusion(self.eval_actor if averaged else self.actor, obs,
+                          self.generator if generator is None else generator, noise=noise, guidance=guidance,
+                          exploration_std=0.0 if deterministic else self.cfg.exploration_std)
+        return a.numpy().astype(np.float32, copy=False)
 
     # ----------------------------------------------------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:
@@ -230,7 +186,7 @@ class QSM(LearnerBase):
     # Loop interface (colson.training, see LearnerBase): the per-episode schedule and one training step.
     def set_progress(self, episodes: int) -> None:
         """Eq. (8) after `episodes` finished training episodes."""
-        self.alpha = self.cfg.alpha_at(episodes)
+        self.alpha = self.qsm.alpha_at(episodes)
 
     def train_step(self, replay: ReplayBuffer, rng: np.random.Generator) -> dict[str, float]:
         """`update` on one uniform minibatch of `replay`."""

@@ -2,8 +2,7 @@
 
 Paper: S. Ding, K. Hu, Z. Zhang, K. Ren, W. Zhang, J. Yu, J. Wang, Y. Shi, "Diffusion-based Reinforcement
 Learning via Q-weighted Variational Policy Optimization", NeurIPS 2024 (arXiv 2405.16173). Reference code read,
-not copied: `wadx2019/qvpo` (agent/qvpo.py, run with --weighted --aug). Specification:
-../shared/reference/algorithms.md, Sec. 2.3.
+not copied: `wadx2019/qvpo` (agent/qvpo.py, run with --weighted --aug), whose defaults QVPOConfig takes.
 
 Objects: the diffusion actor (own GNN, colson's T-step chain), its Polyak target actor, twin critics with Polyak
 targets. Acting and evaluation are best-of-N by the online critic (`best_of_n`): N_b = 4 chains per state while
@@ -22,7 +21,7 @@ collecting, 32 at evaluation. One `train_step` on two replay minibatches:
 
 Choices for colson: the VP schedule and T = 100 of every colson chain for acting and evaluation (QVPO's code:
 cosine, T = 20); the N_tgt target and N_train candidate chains use the critic target's respaced chain
-(`qsm.target_sampling_steps`, 10 steps), which is what makes 64 candidates per state affordable on a CPU; the
+(`learner.target_sampling_steps`, 10 steps), which is what makes 64 candidates per state affordable on a CPU; the
 entropy weight anneals over episodes instead of environment steps; the CrowdNav discount; the same critic warm
 start as QSM and a behaviour-cloning actor warm start (Eq. 6 with unit weights on the ORCA actions). The shipped
 policy file carries the critics too, since evaluation picks among candidates by Q.
@@ -37,9 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from colson.algos.common import (Batch, LearnerBase, ObsSpec, ObsTensors, ReplayBuffer, fit_critics, polyak,
-                                 regress_critics)
-from colson.algos.qsm import QSMConfig
+from colson.algos.common import (Batch, LearnerBase, LearnerConfig, ObsSpec, ObsTensors, ReplayBuffer, fit_critics,
+                                 polyak, regress_critics)
 from colson.nets.critic import TwinCritic
 from colson.nets.denoiser import DiffusionActor
 from colson.nets.schedule import Schedule, q_sample
@@ -47,8 +45,8 @@ from colson.nets.schedule import Schedule, q_sample
 
 @dataclass(frozen=True)
 class QVPOConfig:
-    """QVPO's own hyperparameters (QVPO code defaults). Networks, critic learning rate, batch size, gamma, tau
-    and the respaced chain length come from the shared `qsm` section of the training config."""
+    """QVPO's own hyperparameters (QVPO code defaults). Networks, critic learning rate, batch size, tau
+    and the respaced chain length come from the shared `learner` section of the training config."""
 
     behaviour_samples: int = 4
     """N_b: chains per state while collecting, the best by Q executed."""
@@ -101,7 +99,7 @@ class QVPOConfig:
 
 def candidates(actor: DiffusionActor, critic: TwinCritic, s: ObsTensors, n: int, *,
                schedule: Schedule | None = None, generator: torch.Generator | None = None,
-               noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+               noise: torch.Tensor | None = None, noise_scale: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
     """n chains per state, scored by min_i Q_i.
 
     Args:
@@ -111,22 +109,36 @@ def candidates(actor: DiffusionActor, critic: TwinCritic, s: ObsTensors, n: int,
         schedule: the chain (default the actor's full one).
         generator: RNG of the chains.
         noise: optional (K + 1, B n, A) chain noise, rows ordered state-major (row b n + j is state b's j-th).
+        noise_scale: scale of the chains' per-step noise.
 
     Returns:
         ((B, n, A) actions in [-1, 1], (B, n) min Q).
     """
     b = s.batch_size
-    a = actor.sample(s.robot, s.humans, s.mask, schedule=schedule, generator=generator, noise=noise, repeats=n)
+    a = actor.sample(s.robot, s.humans, s.mask, schedule=schedule, generator=generator, noise=noise, repeats=n,
+                     noise_scale=noise_scale)
     c1 = critic.q1.encode(s.robot, s.humans, s.mask).repeat_interleave(n, 0)  # each state encoded once
     c2 = critic.q2.encode(s.robot, s.humans, s.mask).repeat_interleave(n, 0)
     q = torch.minimum(critic.q1.q_from_embedding(c1, a), critic.q2.q_from_embedding(c2, a))
     return a.reshape(b, n, -1), q.reshape(b, n)
 
 
-def best_of_n(actor: DiffusionActor, critic: TwinCritic, s: ObsTensors, n: int, **kwargs) -> torch.Tensor:
-    """(B, A): for each state the candidate of `candidates` with the highest min Q."""
-    a, q = candidates(actor, critic, s, n, **kwargs)
-    return a[torch.arange(a.shape[0]), q.argmax(dim=1)]
+def best_of_n(actor: DiffusionActor, critic: TwinCritic, s: ObsTensors, n: int, *, row_exact: bool = False,
+              noise_scale: float = 1.0, **kwargs) -> torch.Tensor:
+    """(B, A): for each state the candidate of `candidates` with the highest min Q (ties: the first). The
+    best-of-N family's one acting path (QVPO's `act`, `colson.policy.BestOfNPolicy`); `row_exact` samples and
+    scores each row on its own (`colson.nets.compiled`), so that a state's action is the same bits in any batch."""
+    if not row_exact:
+        a, q = candidates(actor, critic, s, n, noise_scale=noise_scale, **kwargs)
+        return a[torch.arange(a.shape[0]), q.argmax(dim=1)]
+    from colson.nets.compiled import critic_rows
+
+    b = s.batch_size
+    a = actor.sample(s.robot, s.humans, s.mask, repeats=n, noise_scale=noise_scale, row_exact=True,
+                     **kwargs).numpy()  # (B n, A), state-major
+    inputs = (s.robot.numpy(), s.humans.numpy(), s.mask.numpy())
+    q = np.minimum(critic_rows(critic.q1, *inputs, a, repeats=n), critic_rows(critic.q2, *inputs, a, repeats=n))
+    return torch.from_numpy(a.reshape(b, n, -1)[np.arange(b), q.reshape(b, n).argmax(axis=1)])  # (B, A)
 
 
 class QVPO(LearnerBase):
@@ -135,7 +147,7 @@ class QVPO(LearnerBase):
     STATE = ("actor", "actor_targ", "critic", "critic_targ", "actor_opt", "critic_opt")
     """Modules and optimisers in the checkpoint (`LearnerBase.state_dict`)."""
 
-    def __init__(self, cfg: QSMConfig, qvpo: QVPOConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+    def __init__(self, cfg: LearnerConfig, qvpo: QVPOConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         dims = self._setup(cfg, obs_spec, seed, device)
         self.qvpo = qvpo
         self.actor = DiffusionActor(cfg.denoiser, cfg.gnn, *dims).to(self.device)

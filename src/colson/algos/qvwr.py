@@ -2,8 +2,8 @@
 
 Paper: P. Kozakowski, L. Kaiser, H. Michalewski, A. Mohiuddin, K. Kanska, "Q-Value Weighted Regression:
 Reinforcement Learning with Limited Data", IJCNN 2022 (arXiv 2102.06782). Reference code read, not copied:
-google/trax `SamplingAWR` (trax/rl/actor_critic.py, advantages.py, configs/light_mujoco.gin). Specification:
-../shared/reference/algorithms.md, Sec. 2.6.
+google/trax `SamplingAWR` (trax/rl/actor_critic.py, advantages.py, configs/light_mujoco.gin), whose values QVWRConfig
+takes.
 
 Objects: a Gaussian actor pi (own GNN, linear mean, fixed sigma; `colson.nets.gaussian`), one critic Q (own
 GNN, the other learners' Q network) and its target copy Q', hard-synced. The replay keeps each row's behaviour
@@ -41,8 +41,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from colson.algos.common import Batch, GaussianLearner, ObsSpec, ObsTensors, ReplayBuffer
-from colson.algos.qsm import QSMConfig
+from colson.algos.common import Batch, GaussianLearner, LearnerConfig, ObsSpec, ObsTensors, ReplayBuffer
 from colson.nets.critic import Critic
 from colson.nets.gaussian import GaussianActor, GaussianConfig
 
@@ -53,7 +52,7 @@ BEHAVIOUR = "behaviour_mean"
 @dataclass(frozen=True)
 class QVWRConfig:
     """QWR's own hyperparameters (trax light_mujoco values). Encoder and Q-head shapes, the critic's learning
-    rate, batch size and gamma come from the shared `qsm` section of the training config."""
+    rate and batch size come from the shared `learner` section of the training config."""
 
     actor: GaussianConfig = field(default_factory=lambda: GaussianConfig(hidden=(256, 256), tanh_mean=False,
                                                                           fixed_std=0.4))
@@ -99,7 +98,7 @@ class QVWR(GaussianLearner):
     STATE = ("actor", "critic", "critic_targ", "actor_opt", "critic_opt")
     """Modules and optimisers in the checkpoint (`LearnerBase.state_dict`)."""
 
-    def __init__(self, cfg: QSMConfig, qvwr: QVWRConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
+    def __init__(self, cfg: LearnerConfig, qvwr: QVWRConfig, obs_spec: ObsSpec, seed: int = 0, device: str = "cpu"):
         dims = self._setup(cfg, obs_spec, seed, device)
         self.qvwr = qvwr
         self.actor = GaussianActor(qvwr.actor, cfg.gnn, *dims).to(self.device)
