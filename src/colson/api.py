@@ -24,7 +24,7 @@ from colson.eval.records import EpisodeRecord
 from colson.eval.rollouts import ConstantVelocityRobot, OrcaRobot, evaluate as run_evaluation
 from colson.guidance import GUIDED_SAMPLERS, check_samples
 from colson.io import atomic_write_json, atomic_write_text
-from colson.sim.state import HALLWAY_SCENARIOS, MAX_SEED, SPLIT_SIZE, SPLITS, TARGET_SCENARIOS, SimParams
+from colson.sim.state import MAX_SEED, SPLIT_SIZE, SPLITS, SimParams
 
 BUILTIN_POLICIES = {"orca": OrcaRobot, "constant_velocity": ConstantVelocityRobot}
 DEFAULT_POLICY = "qsm-a"
@@ -38,8 +38,6 @@ networks (numba, CPU), and the learners hand their actions to numpy and draw the
 GUIDANCE_WEIGHTS_KEY = "guidance_weights"
 """Sidecar key of a policy's tuned guidance weights, {name: weight} (chosen on the val split), which a guidance
 term without a weight takes (`guidance_weights`, `fill_guidance_weights`)."""
-EXAMPLE_WEIGHTS = {"wall": 300.0, "companion": 60.0}
-"""The shipped QSM-A's tuned weights, quoted in error messages."""
 
 
 @dataclass
@@ -132,44 +130,13 @@ def check_guidance_samples(samples, guidance) -> None:
                          f"{samples} without one")
 
 
-def parse_guidance(terms, weights: dict[str, float] | None = None,
-                   policy: str | None = None) -> list[tuple[str, float | None]]:
-    """'wall:2' -> ('wall', 2.0); a bare 'wall' takes weights['wall'], the policy's tuned weight.
+def parse_guidance(terms, weights: dict[str, float] | None = None, policy: str | None = None):
+    """`colson.guidance.parse_guidance`, the one parser of guidance terms: 'wall:2' -> Term('wall', 2.0); a bare
+    'wall' takes weights['wall'], the policy's tuned weight (`guidance_weights`), or with weights None keeps
+    weight None (a check of the terms' form only). Raises ValueError naming what is allowed."""
+    from colson.guidance import parse_guidance as parse
 
-    Args:
-        terms: NAME[:WEIGHT] strings.
-        weights: the policy's tuned weights (`guidance_weights`); None checks the terms' form only, and a bare
-            name then comes back with weight None (left to the policy).
-        policy: names the policy in the error for a bare name it has no weight for.
-
-    Raises:
-        ValueError: an unknown name, a weight that is not a finite number >= 0, or (with `weights`) a bare name
-            that `weights` lacks, asking for NAME:WEIGHT.
-    """
-    from colson.guidance import GUIDANCE_NAMES
-
-    out = []
-    for term in terms:
-        name, colon, weight = str(term).partition(":")
-        if name not in GUIDANCE_NAMES:
-            raise ValueError(f"guidance must be one of {', '.join(GUIDANCE_NAMES)} (optionally NAME:WEIGHT); "
-                             f"got {term!r}")
-        if not colon:
-            if weights is not None and name not in weights:
-                whose = f"policy {policy!r}" if policy else "the policy"
-                raise ValueError(f"guidance {term!r} has no weight and {whose} carries no tuned {name} weight "
-                                 f"(its sidecar's {GUIDANCE_WEIGHTS_KEY}); give the weight as {name}:WEIGHT, "
-                                 f"e.g. {name}:{_number_text(EXAMPLE_WEIGHTS[name])}")
-            out.append((name, None if weights is None else float(weights[name])))
-            continue
-        try:
-            w = float(weight)  # 'wall:' (nothing after the colon) is an error, not a default
-        except ValueError:
-            raise ValueError(f"guidance weight must be a number, as in {name}:1.5; got {term!r}") from None
-        if not (math.isfinite(w) and w >= 0):
-            raise ValueError(f"guidance weight must be a finite number >= 0; got {term!r}")
-        out.append((name, w))
-    return out
+    return parse(terms, weights, policy=policy)
 
 
 def _policy_file(policy: str) -> Path | None:
@@ -229,16 +196,33 @@ def _number_text(x: float) -> str:
 
 def check_guidance_applies(terms, sim: SimParams) -> None:
     """Refuse guidance the scenario gives nothing to act on: wall guidance without walls (only the corridor
-    scenarios have them), companion guidance without a companion target. A weight of 0 (off) passes."""
+    scenarios have them), companion guidance without a companion target (`Cost.scenarios` of
+    `colson.guidance.COSTS`). A weight of 0 (off) passes."""
+    from colson.guidance import COSTS
+
     for name, weight in parse_guidance(terms):
-        if weight == 0:
-            continue
-        if name == "wall" and sim.scenario not in HALLWAY_SCENARIOS:
-            raise ValueError(f"guidance wall needs walls, which only the {' and '.join(HALLWAY_SCENARIOS)} "
+        cost = COSTS[name]
+        if weight != 0 and sim.scenario not in cost.scenarios:
+            raise ValueError(f"guidance {name} needs {cost.needs}, which only the {' and '.join(cost.scenarios)} "
                              f"scenarios have; got scenario {sim.scenario}")
-        if name == "companion" and sim.scenario not in TARGET_SCENARIOS:
-            raise ValueError(f"guidance companion needs a companion target, which only the "
-                             f"{' and '.join(TARGET_SCENARIOS)} scenarios have; got scenario {sim.scenario}")
+
+
+def trained_kinematics(policy: str) -> str:
+    """The kinematics a policy name or checkpoint path was trained with (its sidecar's sim.kinematics, read
+    without loading the weights); holonomic for the rollout policies (orca) and anything without a sidecar, whose
+    loading then says what is wrong."""
+    from colson import checkpoint as ckpt
+    from colson.pretrained import PRETRAINED_DIR, SHIPPED
+
+    path = PRETRAINED_DIR / SHIPPED[policy] if policy in SHIPPED else Path(policy)
+    if path.suffix != ".safetensors":
+        return "holonomic"
+    try:
+        sim = ckpt.read_meta(path).get("config", {}).get("sim", {})
+    except (ckpt.CheckpointError, OSError):
+        return "holonomic"
+    kinematics = sim.get("kinematics", "holonomic") if isinstance(sim, dict) else "holonomic"
+    return kinematics if isinstance(kinematics, str) else "holonomic"
 
 
 def check_kinematics(robot, sim: SimParams) -> None:
@@ -690,4 +674,5 @@ def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: in
 
 __all__ = ["EvalSpec", "evaluate", "write_results", "format_table", "make_policy", "parse_guidance", "CORE_KEYS",
            "check_output_path", "check_seed", "STILL_SUFFIXES", "ANIMATION_SUFFIXES", "guidance_weights",
-           "fill_guidance_weights", "check_guidance_applies", "check_kinematics", "resolve_device", "DEVICES"]
+           "fill_guidance_weights", "check_guidance_applies", "check_kinematics", "trained_kinematics",
+           "resolve_device", "DEVICES"]

@@ -39,6 +39,18 @@ def _fail(exc: Exception):
     raise click.ClickException(message) from exc
 
 
+def _guidance_option(ctx, param, terms: tuple[str, ...]) -> tuple[str, ...]:
+    """--guidance as typed, once its terms parse (`colson.guidance.parse_guidance`): errors name the option."""
+    if terms:
+        from colson.guidance import parse_guidance
+
+        try:
+            parse_guidance(terms, field="--guidance")
+        except ValueError as exc:
+            _fail(exc)
+    return terms
+
+
 def _sim_options(f):
     f = click.option("--scenario", type=click.Choice(SCENARIOS), default="circle_crossing", show_default=True)(f)
     f = click.option("--human-model", type=click.Choice(HUMAN_MODELS), default="orca", show_default=True,
@@ -46,7 +58,8 @@ def _sim_options(f):
     f = click.option("--visible/--invisible", default=True, show_default=True,
                      help="Whether pedestrians see the robot.")(f)
     f = click.option("--humans", type=int, default=None, help="Number of pedestrians [scenario default].")(f)
-    f = click.option("--kinematics", type=click.Choice(KINEMATICS), default="holonomic", show_default=True)(f)
+    f = click.option("--kinematics", type=click.Choice(KINEMATICS), default=None,
+                     help="Robot kinematics [the policy's own: as it was trained; holonomic for orca].")(f)
     f = click.option("--corridor-width", type=float, default=None,
                      help="Corridor scenario: metres between the walls [SimParams default].")(f)
     f = click.option("--corridor-offset", type=float, default=None,
@@ -91,7 +104,7 @@ def main():
 @click.option("--episodes", type=int, default=500, show_default=True)
 @click.option("--first-case", type=int, default=0, show_default=True)
 @click.option("--split", type=click.Choice(SPLITS), default="test", show_default=True)
-@click.option("--guidance", multiple=True,
+@click.option("--guidance", multiple=True, callback=_guidance_option,
               help="NAME[:WEIGHT], repeatable: wall (corridor scenarios), companion (companion scenarios). A bare "
                    "NAME takes the policy's tuned weight (qsm-a: wall 300, companion 60); a policy without one "
                    "needs NAME:WEIGHT.")
@@ -122,7 +135,9 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
         for option, path, suffixes in (("--json", json_path, None), ("--csv", csv_path, None),
                                        ("--render", render_path, api.STILL_SUFFIXES)):
             api.check_output_path(path, option, suffixes)
-        spec = api.EvalSpec(policy=api.DEFAULT_POLICY if policy is None else policy,
+        policy = api.DEFAULT_POLICY if policy is None else policy
+        kinematics = api.trained_kinematics(policy) if kinematics is None else kinematics
+        spec = api.EvalSpec(policy=policy,
                             sim=_sim_params(scenario, human_model, visible, humans, kinematics, corridor_width,
                                            corridor_offset),
                             episodes=episodes, first_case=first_case, split=split, seed=seed,
@@ -232,7 +247,8 @@ def report_cmd(results_dir, out, verify, cases, allow_skipped, match):
 @click.option("--policy", default=None, help="As for eval [qsm-a].")
 @_sim_options
 @click.option("--case", type=int, default=0, show_default=True, help="Test case to draw.")
-@click.option("--guidance", multiple=True, help="NAME[:WEIGHT]; with --compare, drawn beside the unguided run.")
+@click.option("--guidance", multiple=True, callback=_guidance_option,
+              help="NAME[:WEIGHT]; with --compare, drawn beside the unguided run.")
 @click.option("--compare/--no-compare", default=False, help="Guided and unguided side by side.")
 @click.option("--guided-sampler", type=click.Choice(GUIDED_SAMPLERS), default="compiled", show_default=True,
               help="As for eval.")
@@ -248,8 +264,10 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
     try:
         api.check_output_path(out, "--out", api.STILL_SUFFIXES if compare else
                               api.STILL_SUFFIXES + api.ANIMATION_SUFFIXES)
+        policy = api.DEFAULT_POLICY if policy is None else policy
+        kinematics = api.trained_kinematics(policy) if kinematics is None else kinematics
         sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset)
-        paths = api.render(api.DEFAULT_POLICY if policy is None else policy, sim, case, tuple(guidance), compare,
+        paths = api.render(policy, sim, case, tuple(guidance), compare,
                            seed, Path(out), guided_sampler, guidance_samples)
     except USER_ERRORS as exc:
         _fail(exc)

@@ -55,7 +55,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from colson.guidance import GUIDED_SAMPLERS
+from colson.guidance import GUIDED_SAMPLERS, parse_guidance
 from colson.io import atomic_write_json, atomic_write_text
 from colson.sim.state import HUMAN_MODELS, SCENARIO_HUMANS, SCENARIOS, SPLITS, SimParams
 
@@ -319,9 +319,9 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
     for g in _as_list(spec, "guidance", [()]):
         terms = tuple(str(t) for t in (g.split() if isinstance(g, str) else g))
         try:
-            api.parse_guidance(terms)
+            parse_guidance(terms, field="grid key 'guidance'")
         except ValueError as exc:
-            raise GridError(f"grid key 'guidance': {exc}") from None
+            raise GridError(str(exc)) from None
         variants.append(terms)
     sampler = spec.get("guided_sampler", "compiled")
     if sampler not in GUIDED_SAMPLERS:

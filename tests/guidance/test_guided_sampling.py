@@ -237,7 +237,7 @@ def test_row_actions_do_not_depend_on_the_batch(actor, sampler):
 
 def test_constructor_validates_terms(actor):
     policy = make_policy(actor)
-    with pytest.raises(ValueError, match="guidance must be one of"):
+    with pytest.raises(ValueError, match="guidance: unknown term 'walls'; allowed: wall, companion"):
         GuidedDiffusionRobot(policy, [("walls", 1.0)])
     with pytest.raises(ValueError, match=">= 0"):
         GuidedDiffusionRobot(policy, [("wall", -2.0)])

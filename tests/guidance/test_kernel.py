@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from colson.algos.common import obs_to_tensors
-from colson.guidance.costs import build_guidance, companion_cost, wall_cost
+from colson.guidance.costs import ActionMap, build_guidance, companion_cost, wall_cost
 from colson.guidance.kernel import guided_chain
 from colson.guidance.rollout import GuidedDiffusionRobot
 from colson.nets.denoiser import DenoiserConfig, DiffusionActor
@@ -108,7 +108,7 @@ def test_refuses_what_it_cannot_compile():
             actor.sample(t.robot, t.humans, t.mask, guidance=terms, sampler=guided_chain, return_x0_hats=True)
         with pytest.raises(ValueError, match="BoundNoiseNet"):
             guided_chain(lambda x, j: x, actor.schedule, (2, 2), guidance=terms)
-        with pytest.raises(ValueError, match="colson.guidance.costs terms"):
+        with pytest.raises(ValueError, match="takes only the costs of colson.guidance.COSTS"):
             actor.sample(t.robot, t.humans, t.mask, sampler=guided_chain,
                          guidance=[(lambda x0, k: x0.square().sum(-1), 1.0)])
 
@@ -129,11 +129,22 @@ def test_guided_robot_compiled_matches_and_keeps_the_speed_bound():
 
 def test_costs_carry_their_kernel_inputs():
     pos, wall, target = np.zeros((2, 2)), np.array([[1.0, 0.0], [np.nan, np.nan]]), np.array([[0.0, 2.0]] * 2)
-    kind, vec, mask, radius, dt, v_pref = wall_cost(pos, wall, 0.3, 0.25, 1.0).kernel_term
-    assert (kind, radius, dt, v_pref) == (0, 0.3, 0.25, 1.0)
-    assert mask.tolist() == [True, False] and vec[0].tolist() == [1.0, 0.0]
-    kind, vec, mask, *_ = companion_cost(pos, target, 0.25, 1.0).kernel_term
-    assert kind == 1 and mask.all() and vec.tolist() == [[0.0, 2.0]] * 2
+    name, data, mask, consts, action = wall_cost(pos, wall, 0.3, 0.25, 1.0).kernel_term
+    assert (name, consts.tolist(), action) == ("wall", [0.3, 0.25], ActionMap(1.0))
+    assert mask.tolist() == [True, False] and data[0].tolist() == [1.0, 0.0]
+    name, data, mask, consts, _ = companion_cost(pos, target, 0.25, 1.0).kernel_term
+    assert (name, consts.tolist()) == ("companion", [0.25]) and mask.all() and data.tolist() == [[0.0, 2.0]] * 2
+
+
+def test_an_unknown_cost_kind_is_refused_by_name():
+    actor = steep_actor()
+    obs = make_obs(2, seed=1, wall_point=0.5 * directions(2, 1))
+    (fn, w), = build_guidance((("wall", 1.0),), obs, PARAMS)
+    fn.kernel_term = fn.kernel_term._replace(name="walls")
+    t = obs_to_tensors(obs)
+    with torch.no_grad(), pytest.raises(ValueError, match="unknown guidance cost kind 'walls'.*allowed: wall, "
+                                                          "companion"):
+        actor.sample(t.robot, t.humans, t.mask, guidance=[(fn, w)], sampler=guided_chain)
 
 
 def test_guided_rollouts_do_not_depend_on_the_batch_size():

@@ -115,3 +115,39 @@ def test_guided_step_hook_sees_every_step_and_changes_nothing():
     assert torch.equal(hooked, plain)
     assert [s[0] for s in seen] == list(range(11, -1, -1))
     assert all(shape == (3, 2) for s in seen for shape in s[1:])
+
+
+class _Bound:
+    """The attributes `runs_compiled` reads from a `BoundNoiseNet`."""
+
+    compiled_max_batch = 8
+
+    def __init__(self, row_exact):
+        self.row_exact = row_exact
+
+    def compiled_chain(self, *args):
+        raise AssertionError("not called here")
+
+
+class _Compiled(list):
+    def compiled_chain(self, *args, **kwargs):
+        raise AssertionError("not called here")
+
+
+@pytest.mark.parametrize("row_exact,batch,guidance,grad,dtype,diagnostics,want", [
+    (True, 500, None, False, torch.float32, False, True),  # evaluation: every batch size, unguided...
+    (True, 1, _Compiled([1]), False, torch.float32, False, True),  # ... and guided
+    (True, 1, [1], False, torch.float32, False, False),  # guidance without a compiled form: torch
+    (True, 1, _Compiled([1]), False, torch.float32, True, False),  # per-step diagnostics: torch
+    (True, 1, None, True, torch.float32, False, False),  # autograd: torch
+    (True, 1, None, False, torch.float64, False, False),  # float64: torch
+    (False, 8, None, False, torch.float32, False, True),  # training's few rows
+    (False, 9, None, False, torch.float32, False, False),  # and its larger batches
+    (False, 1, _Compiled([1]), False, torch.float32, False, False),  # guided without row-exact bind: autograd
+])
+def test_runs_compiled_is_the_one_rule(row_exact, batch, guidance, grad, dtype, diagnostics, want):
+    from colson.nets.schedule import runs_compiled
+
+    with torch.set_grad_enabled(grad):
+        assert runs_compiled(_Bound(row_exact), batch, dtype, guidance, diagnostics) is want
+    assert runs_compiled(lambda x, j: x, 1, torch.float32) is False  # a plain eps function: torch

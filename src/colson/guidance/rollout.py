@@ -23,8 +23,9 @@ How Algorithms 2 and 3 are read where they are misprinted or loose:
 - grad_{x_tau} J(x0_hat) is the full derivative through the noise network, not only d x0_hat / d x_tau =
   1 / sqrt(abar); the sampler backpropagates through eps_theta.
 - Weights: the paper guides with weight 1; each term here carries a weight w >= 0 (J <- sum w J).
-- Actions are in [-1, 1]^2, not m/s: the costs see v = action_to_velocity(x0_hat), the velocity that would be
-  executed.
+- Actions are in [-1, 1]^2, not m/s: the costs see the velocity that would be executed, by the policy's
+  kinematics: v = action_to_velocity(x0_hat) (holonomic), or a unicycle's speed and heading change turned into
+  its world velocity from the robot's heading (`colson.guidance.costs.ActionMap`).
 - The last step (tau = 1) has sigma_1 = 0, which read literally leaves it unguided; it is guided with sigma_2,
   the clipped posterior std of the DDPM reference code (see `colson.nets.schedule`, sigma^g). Under QSM that last
   network step alone pulls the action back to the critic's maximum and undid the guidance of all earlier steps.
@@ -46,10 +47,9 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from colson.guidance import GUIDED_SAMPLERS, check_samples
-from colson.guidance.costs import build_guidance, check_term, weighted_cost
-from colson.guidance.kernel import guided_chain
-from colson.nets.schedule import row_noise, sample  # noqa: F401  (row_noise: re-exported)
+from colson.guidance import GUIDED_SAMPLERS, Term, check_samples, parse_guidance
+from colson.guidance.costs import build_guidance, weighted_cost
+from colson.nets.schedule import row_noise
 
 
 GUIDED_MIN_ROWS = 8
@@ -72,26 +72,29 @@ class GuidedDiffusionRobot:
 
     Args:
         policy: the trained policy (its actor, v_pref and noise_scale are used; its own generator is not).
-        terms: (name, weight) pairs, name in GUIDANCE_NAMES, weight >= 0; empty or all-zero weights sample
-            exactly the unguided actions under the same noise.
+        terms: `Term`s (`colson.guidance.parse_guidance`) or (name, weight) pairs, name in COSTS, weight >= 0,
+            parsed here once; empty or all-zero weights sample exactly the unguided actions under the same
+            noise.
         name: label for reports (default: the policy's).
-        sampler: one of GUIDED_SAMPLERS. "compiled" (`colson.guidance.kernel`) computes each row on its own, so
-            a case plays the same whatever its batch or worker, and takes under a fortieth of the torch
-            sampler's time for one robot; "torch" differentiates with autograd, on at least GUIDED_MIN_ROWS
-            rows. The two agree to float32 rounding, which guided rollouts amplify into other episodes.
+        sampler: one of GUIDED_SAMPLERS, passed on as the policy's row_exact (True for "compiled"), from which
+            `colson.nets.schedule.runs_compiled` picks the chain. "compiled" (`colson.guidance.kernel`) computes
+            each row on its own, so a case plays the same whatever its batch or worker, and takes under a
+            fortieth of the torch sampler's time for one robot; "torch" differentiates with autograd, on at
+            least GUIDED_MIN_ROWS rows. The two agree to float32 rounding, which guided rollouts amplify into
+            other episodes.
         samples: guided chains per robot, the one of lowest weighted guidance cost executed (module
             docstring); 1 is the paper's sampler. Without a positive weight there is nothing to rank by and one
             chain is drawn, so all-zero weights still give exactly the unguided actions.
     """
 
-    def __init__(self, policy, terms: Sequence[tuple[str, float]] = (), name: str | None = None,
+    def __init__(self, policy, terms: Sequence[Term | tuple[str, float]] = (), name: str | None = None,
                  sampler: str = "compiled", samples: int = 1):
         if sampler not in GUIDED_SAMPLERS:
             raise ValueError(f"guided sampler must be one of {', '.join(GUIDED_SAMPLERS)}; got {sampler!r}")
         check_samples(samples)
         self.samples = samples
         self.policy = policy
-        self.terms = tuple(check_term(term_name, weight) for term_name, weight in terms)
+        self.terms = parse_guidance(terms, weights={})
         self.name = name or getattr(policy, "name", "diffusion")
         self.sampler = sampler
 
@@ -105,7 +108,8 @@ class GuidedDiffusionRobot:
             rngs: one generator per row, seeded per test case.
 
         Returns:
-            (B, 2) float64 velocities (m/s), |v| <= the policy's v_pref.
+            (B, 2) float64 commands of the policy's kinematics (`colson.algos.common.action_to_command`):
+            velocities (m/s), |v| <= the policy's v_pref, or a unicycle's (speed m/s, heading change rad).
         """
         b = obs.batch_size
         if len(rngs) != b:
@@ -119,10 +123,23 @@ class GuidedDiffusionRobot:
             obs = obs[np.repeat(np.arange(b), n)]
         if self.sampler == "torch":
             obs, noise = pad_rows(obs, noise)
-        guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref)
-        sampler = guided_chain if self.sampler == "compiled" else sample
-        v = self.policy.act(obs, guidance=guidance, noise=noise, sampler=sampler, row_exact=self.sampler == "compiled")
+        sim = self._sim(crowd)
+        guidance = build_guidance(self.terms, obs, crowd.params, v_pref=self.policy.v_pref,
+                                  kinematics=sim.kinematics, max_rotation=sim.max_rotation)
+        # row-exact: the compiled guided chain; else torch's (colson.nets.schedule.runs_compiled)
+        v = self.policy.act(obs, guidance=guidance, noise=noise, row_exact=self.sampler == "compiled")
         if n == 1:
             return v[:b]
-        cost = weighted_cost(guidance, v / self.policy.v_pref)[:b * n].reshape(b, n)
+        cost = weighted_cost(guidance, self._action(v, sim))[:b * n].reshape(b, n)
         return v[:b * n].reshape(b, n, -1)[np.arange(b), cost.argmin(axis=1)]
+
+    def _sim(self, crowd):
+        """The sim parameters the policy maps its actions by (its training config's), else the simulator's."""
+        config = getattr(self.policy, "config", None)
+        return getattr(config, "sim", None) or crowd.params
+
+    def _action(self, v: np.ndarray, sim) -> np.ndarray:
+        """The (box-clipped) actions behind the policy's commands v, float64, for ranking chains by cost."""
+        if sim.kinematics == "holonomic":
+            return v / self.policy.v_pref
+        return np.stack([2.0 * v[:, 0] / self.policy.v_pref - 1.0, v[:, 1] / sim.max_rotation], -1)

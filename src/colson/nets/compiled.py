@@ -28,7 +28,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from colson.nets import mish_mlp
 from colson.nets.gnn import CrowdGNN
+from colson.nets.mish_mlp import mish
 
 ACT_NONE, ACT_RELU, ACT_MISH, ACT_TANH = 0, 1, 2, 3
 """Activation codes of a packed layer."""
@@ -38,12 +40,8 @@ ACT_NONE, ACT_RELU, ACT_MISH, ACT_TANH = 0, 1, 2, 3
 def _act(v, kind):
     if kind == ACT_RELU:
         return max(v, np.float32(0.0))
-    if kind == ACT_MISH:  # x p / (p + 2), p = e^x (e^x + 2): the operations of `colson.nets.chain_kernel._mish`
-        if v > 20.0:
-            return v
-        n = math.exp(max(v, -20.0))
-        p = n * (n + 2.0)
-        return np.float32(v * p / (p + 2.0))
+    if kind == ACT_MISH:  # the chain kernels' Mish (`colson.nets.mish_mlp`)
+        return np.float32(mish(v))
     if kind == ACT_TANH:
         return np.float32(math.tanh(v))
     return v
@@ -155,7 +153,7 @@ def _matmul(a, b, rows):
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit
 def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out):
     """One row of the encoder (module docstring) into out (E,)."""
     e = w_a.shape[0]
@@ -204,11 +202,19 @@ def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, 
     out[:] = h[0]
 
 
-@nb.njit(cache=True, parallel=True)
-def _encode(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out):
-    for r in nb.prange(robot.shape[0]):
-        _encode_row(robot[r], humans[r], mask[r], rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out[r])
-    return out
+def _compile_encode(inlined: str):
+    # _encode_row is not cached itself: it is compiled into this kernel's cache, keyed on mish_mlp's source
+    @nb.njit(cache=True, parallel=True)
+    def encode(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out):
+        inlined  # noqa: B018  (keys the cache on mish_mlp's source, see mish_mlp.sources_digest)
+        for r in nb.prange(robot.shape[0]):
+            _encode_row(robot[r], humans[r], mask[r], rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out[r])
+        return out
+
+    return encode
+
+
+_encode = _compile_encode(mish_mlp.sources_digest(mish_mlp))
 
 
 def encode_rows(w: EncoderWeights, robot: np.ndarray, humans: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -221,14 +227,21 @@ def encode_rows(w: EncoderWeights, robot: np.ndarray, humans: np.ndarray, mask: 
     return _encode(robot, humans, mask, *w.robot, *w.human, w.w_a, w.w_gcn, width, out)
 
 
-@nb.njit(cache=True, parallel=True)
-def _mlp(x, weights, biases, kinds, width, out):
-    for r in nb.prange(x.shape[0]):
-        a = np.empty(width, np.float32)
-        b = np.empty(width, np.float32)
-        n = _mlp_into(x[r], x.shape[1], weights, biases, kinds, a, b)
-        out[r] = a[:n]
-    return out
+def _compile_mlp(inlined: str):
+    @nb.njit(cache=True, parallel=True)
+    def mlp(x, weights, biases, kinds, width, out):
+        inlined  # noqa: B018  (keys the cache on mish_mlp's source, see mish_mlp.sources_digest)
+        for r in nb.prange(x.shape[0]):
+            a = np.empty(width, np.float32)
+            b = np.empty(width, np.float32)
+            n = _mlp_into(x[r], x.shape[1], weights, biases, kinds, a, b)
+            out[r] = a[:n]
+        return out
+
+    return mlp
+
+
+_mlp = _compile_mlp(mish_mlp.sources_digest(mish_mlp))
 
 
 def mlp_rows(w: MLPWeights, x: np.ndarray) -> np.ndarray:

@@ -19,7 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from colson.nets.chain_kernel import CHAIN_KERNEL_MAX_BATCH, KernelWeights, kernel_weights, run_chain
+from colson.nets import mish_mlp
+from colson.nets.chain_kernel import CHAIN_KERNEL_MAX_BATCH, run_chain
 from colson.nets.gnn import CrowdGNN, GNNConfig
 from colson.nets.schedule import GuidanceTerm, Schedule, sample
 
@@ -103,6 +104,8 @@ class NoiseNet(nn.Module):
             layers.append(nn.Linear(a, b))
         self.hidden = nn.ModuleList(layers)
         self.out = nn.Linear(cfg.hidden[-1], action_dim)
+        # The trunk's activation as a module, so that the compiled MLP can check it (`mish_mlp.check_noise_net`).
+        self.act = Mish()
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -120,9 +123,9 @@ class NoiseNet(nn.Module):
         return self.in_t(self.time_mlp(emb))  # (K, H0)
 
     def _trunk(self, h: torch.Tensor) -> torch.Tensor:
-        h = mish(h)
+        h = self.act(h)
         for layer in self.hidden:
-            h = mish(layer(h))
+            h = self.act(layer(h))
         return self.out(h)
 
     def forward(self, x: torch.Tensor, k: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
@@ -183,14 +186,13 @@ class BoundNoiseNet:
                  cond_rows: torch.Tensor | None = None):
         self.net = net
         table = net.cached_time_table(schedule)
-        self.row_exact = cond_rows is not None
-        if self.row_exact:
-            self.compiled_max_batch = math.inf  # every batch size on the row-wise kernel
-        else:
+        self.row_exact = cond_rows is not None  # then every chain runs compiled (schedule.runs_compiled)
+        if not self.row_exact:
             cond_rows = net.in_c(cond)
         bias = table.unsqueeze(1) + cond_rows.unsqueeze(0)  # (K, B, H0)
         self.bias = bias
         self.rows = bias.unbind(0)
+        self.act = net.act.forward  # the bound method: a module call per layer and step costs as much as the op
         self.w_x = net.in_x.weight.t()  # (A, H0)
         self.hidden = [(layer.bias, layer.weight.t()) for layer in net.hidden]
         self.b_out, self.w_out = net.out.bias, net.out.weight.t()
@@ -199,9 +201,9 @@ class BoundNoiseNet:
         self.offsets = (schedule.fast_eps.view(-1, 1, 1) * self.b_out.detach()).to(bias.dtype)  # (K, 1, A)
 
     def _features(self, x: torch.Tensor, j: int) -> torch.Tensor:
-        h = mish(torch.addmm(self.rows[j], x, self.w_x))
+        h = self.act(torch.addmm(self.rows[j], x, self.w_x))
         for b, w in self.hidden:
-            h = mish(torch.addmm(b, h, w))
+            h = self.act(torch.addmm(b, h, w))
         return h
 
     def __call__(self, x: torch.Tensor, j: int) -> torch.Tensor:
@@ -213,12 +215,12 @@ class BoundNoiseNet:
         return torch.addmm(base, self._features(x, j), self.w_out, alpha=self.fast_eps[j]).clamp_(-1.0, 1.0)
 
     compiled_max_batch = CHAIN_KERNEL_MAX_BATCH
-    """Batches up to this size run the whole chain in one compiled call (`compiled_chain`); any size when the
-    condition was bound row by row."""
+    """Unguided chains of up to this many rows run in one compiled call (`compiled_chain`) where the condition
+    was not bound row by row (`colson.nets.schedule.runs_compiled`)."""
 
-    def kernel_weights(self) -> KernelWeights:
-        """The network's weights as the numba kernels take them, packed once per parameter version."""
-        return kernel_weights(self.net)
+    def kernel_weights(self) -> mish_mlp.MishMLPWeights:
+        """The network's trunk as the numba kernels take it, checked and packed once per parameter version."""
+        return mish_mlp.pack(self.net)
 
     def compiled_chain(self, x: torch.Tensor, z: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         """All fused steps in one numba call (`colson.nets.chain_kernel`); z (K, B, A) includes the offsets."""
@@ -253,10 +255,11 @@ class DiffusionActor(nn.Module):
             generator, noise, guidance, noise_scale, return_x0_hats, on_guided_step: see
                 `colson.nets.schedule.sample`.
             repeats: chains per state; the output rows are state-major (row b repeats + j is state b's j-th).
-            sampler: the reverse chain, `sample`'s signature (`colson.guidance.kernel.guided_chain` compiles
-                guided chains).
-            row_exact: encode each state on its own (`colson.nets.compiled`) and run the unguided chain
-                compiled whatever the batch size, so that a row's actions are the same bits in any batch
+            sampler: the reverse chain, `sample`'s signature. `sample` picks a compiled kernel or torch ops by
+                `colson.nets.schedule.runs_compiled`; `colson.guidance.kernel.guided_chain` compiles the
+                guided chain whatever the bind.
+            row_exact: encode each state on its own (`colson.nets.compiled`) and run its chain compiled,
+                guided or not, whatever the batch size, so that a row's actions are the same bits in any batch
                 (evaluation's path); False keeps torch's batched products (training, the oracle).
 
         Returns:

@@ -142,6 +142,32 @@ EpsFn = Callable[[torch.Tensor, int], torch.Tensor]
 """eps_fn(x_k (B, A), j) -> (B, A), j the chain position (the caller maps it to the network step)."""
 
 
+def runs_compiled(eps_fn, batch: int, dtype: torch.dtype, guidance=None, diagnostics: bool = False) -> bool:
+    """Whether a chain runs in a compiled kernel (numba) or on torch ops: the one rule, which `sample` applies.
+
+    Compiled: every chain of a row-exact bind (`NoiseNet.bind(cond_rows=)`, evaluation's path), guided or not,
+    so that each row's actions are its own bits in any batch; and, of other binds, unguided chains of at most
+    `eps_fn.compiled_max_batch` rows (training's acting), where torch's per-op dispatch costs more than the
+    arithmetic. Torch: chains under autograd or not in float32, chains asked for per-step diagnostics, guided
+    chains of other binds (autograd through the network: the compiled guided chain's oracle), and guidance
+    without a compiled form (`guidance.compiled_chain`, which `colson.guidance.costs.build_guidance` gives).
+
+    Args:
+        eps_fn: the bound noise network (`colson.nets.denoiser.BoundNoiseNet`; other eps functions: torch).
+        batch: B, the chain's rows.
+        dtype: the chain's dtype.
+        guidance: the guidance terms, if any.
+        diagnostics: x0_hats or per-step callbacks are asked for.
+    """
+    if getattr(eps_fn, "compiled_chain", None) is None or dtype != torch.float32 or diagnostics \
+            or torch.is_grad_enabled():
+        return False
+    row_exact = getattr(eps_fn, "row_exact", False)
+    if guidance:
+        return row_exact and hasattr(guidance, "compiled_chain")
+    return row_exact or batch <= eps_fn.compiled_max_batch
+
+
 def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: torch.Tensor | None = None,
            generator: torch.Generator | None = None, guidance: Sequence[GuidanceTerm] | None = None,
            noise_scale: float = 1.0, return_x0_hats: bool = False, dtype: torch.dtype = torch.float32,
@@ -155,7 +181,9 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
         noise: optional (K + 1, B, A) standard normal draws: index 0 is x_K, index j + 1 the noise of chain
             position K - 1 - j in execution order. Injecting it makes sampling deterministic.
         generator: used for the draws when `noise` is None.
-        guidance: optional (cost_fn, weight) terms applied as step (S2).
+        guidance: optional (cost_fn, weight) terms applied as step (S2); with a `compiled_chain(eps_fn,
+            schedule, shape, noise=, noise_scale=, dtype=)` method, which runs the guided chain compiled, where
+            `runs_compiled` picks it.
         noise_scale: multiplies the per-step noise (1 = DDPM ancestral sampling, 0 = posterior-mean chain).
         return_x0_hats: also return each step's x0_hat (before guidance), in execution order.
         on_guided_step: called at every guided step as f(j, x_k, x0_hat before (S2), grad_{x_k} sum w J), for
@@ -174,14 +202,17 @@ def sample(eps_fn: EpsFn, schedule: Schedule, shape: tuple[int, int], *, noise: 
     scaled = noise[1:] * (schedule.sigmas[steps] * noise_scale).view(num, 1, 1).to(noise.dtype)  # (K, B, A)
     x = noise[0].clone()
     x0_hats = [] if return_x0_hats else None
+    compiled = runs_compiled(eps_fn, shape[0], x.dtype, guidance, return_x0_hats or on_guided_step is not None)
+    if guidance and compiled:
+        return guidance.compiled_chain(eps_fn, schedule, shape, noise=noise, noise_scale=noise_scale, dtype=dtype)
     if not guidance and not return_x0_hats:
         # Fast path, (S1)+(S3)+(S4) folded: x <- clip(fast_x x + fast_eps eps + sigma z). Coefficients as Python
         # floats and the noise as a list of rows: per-step tensor indexing costs as much as a small matmul here.
         fused = getattr(eps_fn, "fused_step", None)
         if fused is not None:  # the network folds the update into its output layer (see BoundNoiseNet)
             scaled = scaled + eps_fn.offsets[steps]
-            if shape[0] <= eps_fn.compiled_max_batch and x.dtype == torch.float32 and not torch.is_grad_enabled():
-                return eps_fn.compiled_chain(x, scaled, steps)  # a few rows, no autograd: one compiled call
+            if compiled:
+                return eps_fn.compiled_chain(x, scaled, steps)  # the whole chain in one compiled call
             for z, j in zip(scaled.unbind(0), steps.tolist()):
                 x = fused(x, j, z)
             return x
