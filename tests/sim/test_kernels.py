@@ -1,5 +1,7 @@
+import dataclasses
 import math
 
+import numba
 import numpy as np
 import pytest
 
@@ -119,13 +121,43 @@ def test_unicycle_kinematics():
 
 
 def test_kernels_compile_once():
+    from colson.sim.crowd import PARALLEL_MIN_BATCH
     from colson.sim.env import BatchedCrowdEnv
+    from colson.sim.orca import orca_velocity
+    from colson.sim.social_force import sf_velocities
 
     for hm in ("orca", "sf"):
-        env = BatchedCrowdEnv(P.replace(human_model=hm), 3)
-        env.reset()
-        for _ in range(5):
-            env.step(env.orca_actions())
-    for k in (kernels.human_velocities, kernels.reward_and_outcome, kernels.transition, kernels.observe,
-              kernels.orca_robot_actions):
-        assert len(k.signatures) == 1, k
+        for scenario, n in (("circle_crossing", 5), ("corridor", 3)):
+            for B in (3, PARALLEL_MIN_BATCH):
+                env = BatchedCrowdEnv(P.replace(scenario=scenario, num_humans=n, human_model=hm), B)
+                env.reset()
+                for _ in range(5):
+                    env.step(env.orca_actions())
+    compiled = [kernels.human_velocities, kernels.reward_and_outcome, kernels.transition, kernels.observe,
+                kernels.orca_robot_actions]
+    if numba.get_num_threads() > 1:
+        compiled.append(kernels.human_velocities_parallel)
+    for k in compiled:
+        # one each: with walls or without, ORCA or social force, from Python or from another kernel
+        assert len(k.signatures) == 1, (k, k.signatures)
+    for k in (orca_velocity, sf_velocities):
+        # callees: none when their callers came from numba's cache, else one (no Literal[int] variant)
+        assert len(k.signatures) <= 1, (k, k.signatures)
+
+
+def test_crowd_arrays_are_the_state_arrays():
+    """The kernels see every CrowdState array but the case bookkeeping, the arrays themselves (no copies)."""
+    _, state = _one_env_state((0, -4), [(3, 0)], [(0, 0)])
+    assert set(kernels.CrowdArrays._fields) == {f.name for f in dataclasses.fields(state)} - {"case"}
+    for name, a in zip(kernels.CrowdArrays._fields, kernels.crowd_arrays(state)):
+        assert a is getattr(state, name), name
+
+
+def test_step_advances_the_state_in_place():
+    crowd, state = _one_env_state((0, -4), [(3, 0)], [(0, 0)])
+    before = state.copy()
+    arrays = [getattr(state, f.name) for f in dataclasses.fields(state)]
+    crowd.step(state, np.array([[0.0, 1.0]]))
+    assert all(a is getattr(state, f.name) for a, f in zip(arrays, dataclasses.fields(state)))
+    np.testing.assert_allclose(state.robot_pos[0], before.robot_pos[0] + (0.0, 0.25))
+    assert state.time[0] == before.time[0] + P.dt

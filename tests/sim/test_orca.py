@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from colson.sim.orca import build_obstacles, orca_step_all, orca_velocity, orca_work
+from colson.sim.orca import OrcaConstants, build_obstacles, orca_step_all, orca_velocity, orca_work
 
 pyrvo = pytest.importorskip("pyrvo")
 
@@ -297,6 +297,7 @@ def test_crowdnav_configuration_matches_rvo2():
         for k in range(n):
             sim.add_agent(tuple(pos[k]), nd, maxn, th, tho, radius, 1.0)
         obstacles = build_obstacles(())
+        orca = OrcaConstants(neighbor_dist=nd, max_neighbors=maxn, time_horizon=th, time_horizon_obst=tho, dt=dt)
         work = orca_work(0, maxn)
         ref_pos, ref_vel, vel = pos.copy(), np.zeros((n, 2)), np.zeros((n, 2))
         for _ in range(STEPS):
@@ -310,8 +311,7 @@ def test_crowdnav_configuration_matches_rvo2():
             new = np.empty((n, 2))
             for k in range(n):
                 new[k] = orca_velocity(k, pos, vel, np.full(n, radius), n, pref[k, 0], pref[k, 1], 1.0,
-                                       obstacles.point, obstacles.direction, obstacles.next, obstacles.prev,
-                                       obstacles.convex, obstacles.tree, nd, maxn, th, tho, dt, *work)
+                                       obstacles, orca, work)
             vel = new
             pos = pos + vel * dt
             ref_pos = ref_pos + ref_vel * dt
@@ -332,15 +332,22 @@ def test_no_obstacles_and_no_neighbours():
 
 
 def test_compiled_once():
-    # Kept last: every call above, direct or through orca_step_all, must reuse one specialisation.
+    # Kept last: every call above, direct or through orca_step_all, must reuse one specialisation (an integer
+    # setting is cast by orca_step_all, and njit callers must not pass a literal index: see
+    # kernels.orca_robot_actions).
     empty = build_obstacles(())
     orca_step_all(np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.3), np.ones((2, 2)), np.ones(2), empty,
-                  10.0, 10, 5.0, 5.0, 0.25)
-    orca_velocity(0, np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.3), 2, 1.0, 0.0, 1.0, empty.point,
-                  empty.direction, empty.next, empty.prev, empty.convex, empty.tree, 10.0, 10, 5.0, 5.0, 0.25,
-                  *orca_work(0, 10))
-    # njit callers that pass a constant index may add a Literal[int] variant of the same types; any other
-    # second signature would be a recompile caused by drifting argument types
-    from numba.core.types import unliteral
+                  10, 10, 5, 5, 1)
+    orca = OrcaConstants(neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0, time_horizon_obst=5.0, dt=0.25)
+    orca_velocity(0, np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.3), 2, 1.0, 0.0, 1.0, empty, orca,
+                  orca_work(0, 10))
+    assert len(orca_velocity.signatures) == 1, orca_velocity.signatures
 
-    assert len({tuple(unliteral(t) for t in sig) for sig in orca_velocity.signatures}) == 1
+
+def test_orca_constants_cast_integer_settings():
+    from colson.sim.orca import orca_constants
+    from colson.sim.state import ORCAParams
+
+    c = orca_constants(ORCAParams(neighbor_dist=10, time_horizon=5, time_horizon_obst=5), 1)
+    assert c == (10.0, 10, 5.0, 5.0, 1.0)
+    assert [type(v) for v in c] == [float, int, float, float, float]

@@ -50,15 +50,13 @@ def _reference_step(pos, vel, goal, params, dt, segments):
 
 
 @numba.njit(cache=True)
-def _njit_rollout(pos, vel, goal, segments, consts, dt, steps):
+def _njit_rollout(pos, vel, goal, segments, consts, steps):
     # The crowd simulator's pattern: the kernel called from another kernel with preallocated buffers.
-    tau, u0, v0, sigma, cap, cos_fov, oov, h, wall_u0, wall_range = consts
     new = np.empty_like(vel)
     for _ in range(steps):
-        sf_velocities(pos, vel, goal, pos.shape[0], segments, tau, u0, v0, sigma, cap, cos_fov, oov, h,
-                      wall_u0, wall_range, dt, new)
+        sf_velocities(pos, vel, goal, pos.shape[0], segments, consts, new)
         vel[:] = new
-        pos += new * dt
+        pos += new * consts.dt
     return pos, vel
 
 
@@ -84,7 +82,7 @@ def test_toy_scene_ten_steps_matches_package():
 
 def test_toy_scene_from_an_njit_caller():
     pos, _ = _njit_rollout(TOY[:, :2].copy(), TOY[:, 2:4].copy(), TOY[:, 4:6].copy(), NO_WALLS,
-                           sf_constants(PARAMS), DT, 10)
+                           sf_constants(PARAMS, DT), 10)
     np.testing.assert_allclose(pos, TOY_POS_10, rtol=0, atol=1e-9)
 
 
@@ -194,7 +192,7 @@ def test_rows_beyond_n_are_ignored_and_untouched():
     junk = pos.copy()
     junk[n:] = np.nan
     out = np.full((m, 2), 7.0)
-    sf_velocities(junk, vel, goal, n, NO_WALLS, *sf_constants(PARAMS), DT, out)
+    sf_velocities(junk, vel, goal, n, NO_WALLS, sf_constants(PARAMS, DT), out)
     assert np.array_equal(out[:n], social_force_velocities(pos[:n], vel[:n], goal[:n], PARAMS, DT))
     assert (out[n:] == 7.0).all()
 
@@ -214,13 +212,15 @@ def test_wrapper_rejects_aliased_out():
 
 
 def test_constants_match_package():
-    tau, u0, v0, sigma, cap, cos_fov, oov, h, wall_u0, wall_range = sf_constants(PARAMS)
-    assert (tau, u0, v0, sigma, cap, oov, h) == (0.5, 1.0, 10.0, 0.3, 1.3, 0.5, 1e-3)
+    c = sf_constants(PARAMS, DT)
+    assert (c.tau, c.u0, c.v0, c.sigma, c.speed_cap, c.out_of_view_weight, c.h) == (0.5, 1.0, 10.0, 0.3, 1.3, 0.5, 1e-3)
+    cos_fov = c.cos_half_fov
     # The package's np.cos(200.0 / 2.0 / 180.0 * np.pi). The reference documentation prints -0.17364817766693033,
     # the double nearest cos(100 deg) itself, one ulp away from what that expression gives.
     assert cos_fov == -0.1736481776669303
     assert abs(cos_fov - -0.17364817766693033) <= math.ulp(cos_fov)
-    assert (wall_u0, wall_range) == (10.0, 0.2)
+    assert (c.wall_u0, c.wall_range, c.dt) == (10.0, 0.2, DT)
+    assert all(type(v) is float for v in sf_constants(SocialForceParams(tau=1, v0=10), 1))
 
 
 def test_compiles_once():
@@ -228,5 +228,5 @@ def test_compiles_once():
     social_force_velocities([[0, 0], [1, 1]], np.zeros((2, 2), dtype=np.int64), [[3, 0], [0, 3]], PARAMS, 1)
     social_force_velocities(np.asfortranarray(TOY[:, :2]), TOY[:, 2:4], TOY[:, 4:6], PARAMS, DT, BOX.tolist())
     social_force_velocities(TOY[:, :2], TOY[:, 2:4], TOY[:, 4:6], PARAMS, DT, out=np.empty((3, 2)))
-    _njit_rollout(TOY[:, :2].copy(), TOY[:, 2:4].copy(), TOY[:, 4:6].copy(), BOX, sf_constants(PARAMS), DT, 2)
+    _njit_rollout(TOY[:, :2].copy(), TOY[:, 2:4].copy(), TOY[:, 4:6].copy(), BOX, sf_constants(PARAMS, DT), 2)
     assert len(sf_velocities.signatures) == 1

@@ -1,10 +1,13 @@
-"""The functional crowd simulator: initial state, step and observation over a batch, no hidden state.
+"""The crowd simulator: initial state, step and observation over a batch.
 
-`Crowd` holds only what never changes within a run (parameters, walls, ORCA's obstacle structure);
-`CrowdState` holds everything that does. `Crowd.step` composes the kernels in CrowdNav's order:
-pedestrian velocities from the state at the start of the step, then reward and outcome (timeout, collision,
-success, discomfort), then integration. Autoreset is not done here: `BatchedCrowdEnv` resets ended
-environments in the same step (see env.py), evaluation instead retires them.
+`Crowd` holds only what never changes within a run (parameters, walls, ORCA's obstacle structure, and the
+kernels' named groups built from them once); `CrowdState` holds everything that does, and `Crowd` keeps no
+state of its own. `Crowd.step` composes the kernels in CrowdNav's order: pedestrian velocities from the state
+at the start of the step, then reward and outcome (timeout, collision, success, discomfort), then integration.
+It advances the state it is given in place rather than returning a new one: fresh arrays for the seven it changes
+would add about 6 us to a 20-30 us step at B = 1 (nothing at large B), and the batched envs and evaluation never
+look back. Callers that need the old state keep `state.copy()`. Autoreset is not done here: `BatchedCrowdEnv` resets ended environments in the same step (see
+env.py), evaluation instead retires them.
 """
 
 from __future__ import annotations
@@ -16,9 +19,11 @@ import numba
 import numpy as np
 
 from colson.sim import kernels
-from colson.sim.orca import build_obstacles, orca_work
+from colson.sim.kernels import crowd_arrays, sim_constants
+from colson.sim.orca import build_obstacles, orca_constants, orca_work
 from colson.sim.scenarios import Episode, scenario_walls
-from colson.sim.state import CrowdState, Observation, SimParams, Walls
+from colson.sim.social_force import sf_constants
+from colson.sim.state import CrowdState, Observation, SimParams, Walls, heading_feature
 
 
 PARALLEL_MIN_BATCH = 32
@@ -46,24 +51,30 @@ class StepOut:
 
 
 class Crowd:
-    """Static part of a simulation: parameters, walls and the arrays the kernels take."""
+    """Static part of a simulation: parameters, walls and the named groups the kernels take.
+
+    Attributes:
+        params: the `SimParams`.
+        walls: the `Walls` (the scenario's unless given).
+        segments: (S, 2, 2) float64 wall edges, `walls.segments`.
+        obstacles: `ObstacleArrays`, RVO2's obstacles built from `walls.polygons`.
+        sim_consts: `SimConstants` of `params`.
+        orca_consts: `OrcaConstants` of `params.orca` and dt.
+        sf_consts: `SocialForceConstants` of `params.social_force` and dt.
+    """
 
     def __init__(self, params: SimParams, walls: Walls | None = None):
         self.params = params
         self.walls = scenario_walls(params) if walls is None else walls
         self.segments = self.walls.segments
         self.obstacles = build_obstacles(self.walls.polygons)
-        sf = params.social_force
-        self._sf = (sf.tau, sf.desired_speed, sf.v0, sf.sigma, sf.speed_cap_factor * sf.desired_speed,
-                    math.cos(math.radians(sf.fov_deg / 2.0)), sf.out_of_view_weight, sf.fd_step, sf.wall_u0,
-                    sf.wall_range)
-        o = params.orca
-        self._orca = (o.radius_margin, o.neighbor_dist, o.max_neighbors, o.time_horizon, o.time_horizon_obst)
-        ob = self.obstacles
-        self._obst = (ob.point, ob.direction, ob.next, ob.prev, ob.convex, ob.tree)
-        self._work = orca_work(len(ob.point), o.max_neighbors)
-        scale = params.discomfort_penalty_factor * (params.dt if params.discomfort_dt_factor else 1.0)
-        self._discomfort_scale = scale
+        self.sim_consts = sim_constants(params)
+        self.orca_consts = orca_constants(params.orca, params.dt)
+        self.sf_consts = sf_constants(params.social_force, params.dt)
+        # the groups as the kernels take them, plain tuples (see kernels.py)
+        self._sim, self._orca, self._sf = tuple(self.sim_consts), tuple(self.orca_consts), tuple(self.sf_consts)
+        self._obstacles = tuple(self.obstacles)
+        self._work = tuple(orca_work(len(self.obstacles.point), params.orca.max_neighbors))
 
     # ---------------------------------------------------------------- state
     def initial_state(self, episodes: list[Episode], cases: np.ndarray, num_slots: int | None = None) -> CrowdState:
@@ -85,8 +96,10 @@ class Crowd:
     def step(self, state: CrowdState, actions: np.ndarray) -> StepOut:
         """Advance every environment of `state` by one step, in place. `actions` (B, 2) as in SimParams.kinematics.
 
-        Holonomic actions are world-frame velocities (m/s), clipped radially to v_pref; unicycle actions are
-        (speed, heading change), clipped to [-v_pref, v_pref] and [-max_rotation, max_rotation].
+        `state`'s arrays are overwritten with the next state (see the module docstring for why); the returned
+        StepOut holds what the step produced besides it. Holonomic actions are world-frame velocities (m/s),
+        clipped radially to v_pref; unicycle actions are (speed, heading change), clipped to [-v_pref, v_pref]
+        and [-max_rotation, max_rotation].
         """
         p = self.params
         B = state.batch_size
@@ -100,33 +113,22 @@ class Crowd:
         new_theta = np.empty(B)
         kernels.robot_velocity(clipped, state.robot_theta, holonomic, step_vel, new_theta)
 
+        crowd = crowd_arrays(state)
         new_hvel = np.empty_like(state.human_vel)
-        args = (state.human_pos, state.human_vel, state.human_goal, state.human_mask, state.robot_pos,
-                state.robot_vel, state.robot_goal, p.robot_visible, p.human_model == "sf", p.human_radius,
-                p.robot_radius, state.human_speed, *self._orca, p.dt, *self._obst, self.segments, *self._sf)
-        threads = numba.get_num_threads()
-        if B >= PARALLEL_MIN_BATCH and threads > 1:
-            kernels.human_velocities_parallel(*args, threads, new_hvel)
+        groups = (crowd, self._sim, self._orca, self._sf, self._obstacles, self.segments)
+        threads = numba.get_num_threads() if B >= PARALLEL_MIN_BATCH else 1  # the call alone costs 1 us
+        if threads > 1:
+            kernels.human_velocities_parallel(*groups, threads, new_hvel)
         else:  # a parallel region costs more than it saves on a few environments
-            kernels.human_velocities(*args, new_hvel)
+            kernels.human_velocities(0, B, *groups, new_hvel)
 
         reward = np.empty(B)
         outcome = np.empty(B, np.int8)
         kind = np.empty(B, np.int8)
         dmin = np.empty(B)
         danger = np.empty(B, bool)
-        kernels.reward_and_outcome(
-            state.time, state.robot_pos, step_vel, state.robot_goal, state.human_pos, state.human_vel,
-            state.human_mask, self.segments, p.dt, p.time_limit, p.robot_radius, p.human_radius,
-            p.discomfort_dist, self._discomfort_scale, p.success_reward, p.collision_penalty,
-            reward, outcome, kind, dmin, danger)
-
-        has_target = state.target >= 0
-        if has_target.any():
-            rows = np.nonzero(has_target)[0]
-            state.target_prev_pos[rows] = state.human_pos[rows, state.target[rows]]
-        kernels.transition(state.robot_pos, state.robot_vel, state.robot_theta, step_vel, new_theta,
-                           state.human_pos, state.human_vel, state.human_mask, new_hvel, state.time, p.dt)
+        kernels.reward_and_outcome(crowd, step_vel, self.segments, self._sim, reward, outcome, kind, dmin, danger)
+        kernels.transition(crowd, step_vel, new_theta, new_hvel, self.sim_consts.dt)
         return StepOut(reward, outcome, kind, dmin, danger, step_vel)
 
     # ---------------------------------------------------------------- observation and the ORCA robot
@@ -135,8 +137,9 @@ class Crowd:
         robot = np.empty((B, 5))
         humans = np.empty((B, N, 4))
         wall = np.empty((B, 2))
-        kernels.observe(state.robot_pos, state.robot_vel, state.robot_theta, state.robot_goal, state.human_pos,
-                        state.human_vel, state.human_mask, self.segments, robot, humans, wall)
+        kernels.observe(crowd_arrays(state), self.segments, robot, humans, wall)
+        if self.params.kinematics != "holonomic":
+            robot[:, 4] = heading_feature(robot[:, 4], robot[:, 0], robot[:, 1], self.params.kinematics)
         return Observation(robot=robot.astype(np.float32), humans=humans.astype(np.float32),
                            mask=state.human_mask.copy(), robot_pos=state.robot_pos.copy(), wall_point=wall,
                            target_prev_pos=state.target_prev_pos.copy())
@@ -145,11 +148,7 @@ class Crowd:
         """(B, 2) velocities the ORCA robot would take now (holonomic; a unicycle robot gets speed and turn)."""
         p = self.params
         out = np.empty((state.batch_size, 2))
-        margin, nd, mn, th, tho = self._orca
-        kernels.orca_robot_actions(
-            state.human_pos, state.human_vel, state.human_mask, state.robot_pos, state.robot_vel,
-            state.robot_goal, p.human_radius, p.robot_radius, p.robot_v_pref, margin, p.orca.robot_safety_space,
-            nd, mn, th, tho, p.dt, *self._obst, *self._work, out)
+        kernels.orca_robot_actions(crowd_arrays(state), self._sim, self._orca, self._obstacles, self._work, out)
         if p.kinematics == "unicycle":
             heading = np.arctan2(out[:, 1], out[:, 0])
             turn = (heading - state.robot_theta + np.pi) % (2 * np.pi) - np.pi

@@ -18,7 +18,9 @@ ORCA. Hence:
   half-planes changes the solution.
 
 `build_obstacles` runs once per wall layout (plain Python); `orca_velocity` is the njit kernel that the
-simulator calls per agent; `orca_step_all` applies it to every agent of one scene.
+simulator calls per agent; `orca_step_all` applies it to every agent of one scene. Its inputs travel as three
+named groups, each defined once here: `ObstacleArrays` (the walls), `OrcaConstants` (the settings, from
+`orca_constants`) and `OrcaWork` (scratch buffers, from `orca_work`).
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from typing import NamedTuple, Sequence
 
 import numba
 import numpy as np
+
+from colson.sim.state import ORCAParams
 
 _F32 = np.float32
 _ZERO = np.float32(0.0)
@@ -56,6 +60,40 @@ class ObstacleArrays(NamedTuple):
     """(M,) bool whether the vertex is convex (always true for a two-vertex wall and for cut points)."""
     tree: np.ndarray
     """(M, 4) int64 obstacle kd-tree nodes: vertex, left, right, parent."""
+
+
+class OrcaConstants(NamedTuple):
+    """RVO2's simulator settings as `orca_velocity` reads them (CrowdNav passes the same to every agent)."""
+
+    neighbor_dist: float
+    """Agents at this distance (m) or more are ignored."""
+    max_neighbors: int
+    """At most this many nearest agents are considered."""
+    time_horizon: float
+    """Horizon (s) against agents."""
+    time_horizon_obst: float
+    """Horizon (s) against obstacles."""
+    dt: float
+    """Simulation time step (s), used when agents already overlap."""
+
+
+def orca_constants(params: ORCAParams, dt: float) -> OrcaConstants:
+    """The settings of `params` with the time step, cast to float and int so that every caller (YAML may give
+    integers) reaches the one compiled specialisation."""
+    return OrcaConstants(neighbor_dist=float(params.neighbor_dist), max_neighbors=int(params.max_neighbors),
+                         time_horizon=float(params.time_horizon), time_horizon_obst=float(params.time_horizon_obst),
+                         dt=float(dt))
+
+
+class OrcaWork(NamedTuple):
+    """Scratch buffers of `orca_velocity`, reusable across calls (not across threads); see `orca_work`."""
+
+    lines: np.ndarray
+    """(2 (M + K), 4) float32 half-planes, the second half for linear program 3 (K = max_neighbors)."""
+    idx: np.ndarray
+    """(M + K,) int64 neighbour indices: obstacle vertices first, then agents."""
+    dist: np.ndarray
+    """(M + K,) float32 their squared distances."""
 
 
 def _normalize32(x, y):
@@ -186,19 +224,19 @@ def build_obstacles(polygons: Sequence[np.ndarray]) -> ObstacleArrays:
     )
 
 
-def orca_work(num_obstacles: int, max_neighbors: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def orca_work(num_obstacles: int, max_neighbors: int) -> OrcaWork:
     """Scratch buffers for `orca_velocity`, reusable across calls (not across threads).
 
     Args:
         num_obstacles: M, the number of obstacle vertices (`len(ObstacleArrays.point)`).
-        max_neighbors: the ORCA max_neighbors setting.
+        max_neighbors: K, the ORCA max_neighbors setting.
 
     Returns:
-        work_lines (2 (M + K), 4) float32, work_idx (M + K,) int64, work_dist (M + K,) float32, K =
-        max_neighbors.
+        OrcaWork with lines (2 (M + K), 4) float32, idx (M + K,) int64, dist (M + K,) float32.
     """
     size = int(num_obstacles) + max(int(max_neighbors), 0)
-    return (np.empty((2 * size, 4), np.float32), np.empty(size, np.int64), np.empty(size, np.float32))
+    return OrcaWork(lines=np.empty((2 * size, 4), np.float32), idx=np.empty(size, np.int64),
+                    dist=np.empty(size, np.float32))
 
 
 # The helpers below are inlined into orca_velocity (inline="always"): passing arrays to a compiled call
@@ -589,9 +627,7 @@ def _agent_lines(px, py, vx, vy, r, inv_th, inv_dt, pos, vel, radius, idx, base,
 
 
 @numba.njit(cache=True, error_model="numpy")
-def orca_velocity(i, pos, vel, radius, n, pref_vel_x, pref_vel_y, max_speed, obst_point, obst_dir, obst_next,
-                  obst_prev, obst_convex, obst_tree, neighbor_dist, max_neighbors, time_horizon,
-                  time_horizon_obst, dt, work_lines, work_idx, work_dist):
+def orca_velocity(i, pos, vel, radius, n, pref_vel_x, pref_vel_y, max_speed, obstacles, orca, work):
     """New velocity of agent i, as one RVO2 `computeNeighbors` + `computeNewVelocity`.
 
     Only the other agents' positions, velocities and radii matter (not their goals or speeds), which is
@@ -607,39 +643,30 @@ def orca_velocity(i, pos, vel, radius, n, pref_vel_x, pref_vel_y, max_speed, obs
         pref_vel_x: preferred velocity of agent i, x (m/s).
         pref_vel_y: preferred velocity of agent i, y.
         max_speed: agent i's maximum speed (m/s).
-        obst_point: `ObstacleArrays.point` (M_o, 2) float32.
-        obst_dir: `ObstacleArrays.direction` (M_o, 2) float32.
-        obst_next: `ObstacleArrays.next` (M_o,) int64.
-        obst_prev: `ObstacleArrays.prev` (M_o,) int64.
-        obst_convex: `ObstacleArrays.convex` (M_o,) bool.
-        obst_tree: `ObstacleArrays.tree` (M_o, 4) int64.
-        neighbor_dist: agents at this distance (m) or more are ignored.
-        max_neighbors: at most this many nearest agents are considered (int).
-        time_horizon: horizon (s) against agents.
-        time_horizon_obst: horizon (s) against obstacles.
-        dt: simulation time step (s), used when agents already overlap.
-        work_lines: scratch (2 (M_o + K), 4) float32, see `orca_work`.
-        work_idx: scratch (M_o + K,) int64.
-        work_dist: scratch (M_o + K,) float32.
+        obstacles: `ObstacleArrays` (M_o vertices), from `build_obstacles`.
+        orca: `OrcaConstants`, from `orca_constants`.
+        work: `OrcaWork` for M_o vertices and orca.max_neighbors, from `orca_work`.
 
     Returns:
         (vx, vy) as floats, exactly the float32 velocity RVO2 computes.
     """
+    obst_point, obst_dir, obst_next = obstacles.point, obstacles.direction, obstacles.next
+    work_lines, work_idx, work_dist = work.lines, work.idx, work.dist
     px, py = _F32(pos[i, 0]), _F32(pos[i, 1])
     vx, vy = _F32(vel[i, 0]), _F32(vel[i, 1])
     r = _F32(radius[i])
     speed = _F32(max_speed)
-    th_obst = _F32(time_horizon_obst)
+    th_obst = _F32(orca.time_horizon_obst)
     n_obst = obst_point.shape[0]
 
     # Obstacle candidates in work_idx[:n_obst], agent neighbours in work_idx[n_obst:].
     reach = th_obst * speed + r
-    nd = _F32(neighbor_dist)
-    num_on = _obstacle_neighbors(px, py, reach * reach, obst_point, obst_next, obst_tree, work_idx, work_dist)
-    num_an = _agent_neighbors(i, pos, n, px, py, nd * nd, max_neighbors, work_idx, work_dist, n_obst)
-    num_obst = _obstacle_lines(px, py, vx, vy, r, _ONE / th_obst, obst_point, obst_dir, obst_next, obst_prev,
-                               obst_convex, work_idx, num_on, work_lines)
-    count = _agent_lines(px, py, vx, vy, r, _ONE / _F32(time_horizon), _ONE / _F32(dt), pos, vel, radius,
+    nd = _F32(orca.neighbor_dist)
+    num_on = _obstacle_neighbors(px, py, reach * reach, obst_point, obst_next, obstacles.tree, work_idx, work_dist)
+    num_an = _agent_neighbors(i, pos, n, px, py, nd * nd, orca.max_neighbors, work_idx, work_dist, n_obst)
+    num_obst = _obstacle_lines(px, py, vx, vy, r, _ONE / th_obst, obst_point, obst_dir, obst_next, obstacles.prev,
+                               obstacles.convex, work_idx, num_on, work_lines)
+    count = _agent_lines(px, py, vx, vy, r, _ONE / _F32(orca.time_horizon), _ONE / _F32(orca.dt), pos, vel, radius,
                          work_idx, n_obst, num_an, work_lines, num_obst)
     fail, res_x, res_y = _lp2(work_lines, 0, count, speed, _F32(pref_vel_x), _F32(pref_vel_y), False)
     # Infeasible (fail < count): minimise the largest violation instead; a no-op when fail == count.
@@ -648,17 +675,13 @@ def orca_velocity(i, pos, vel, radius, n, pref_vel_x, pref_vel_y, max_speed, obs
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _step_all(pos, vel, radius, pref_vel, max_speed, obst_point, obst_dir, obst_next, obst_prev, obst_convex,
-              obst_tree, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, out):
-    work_lines = np.empty((2 * (obst_point.shape[0] + max_neighbors), 4), np.float32)
-    work_idx = np.empty(obst_point.shape[0] + max_neighbors, np.int64)
-    work_dist = np.empty(obst_point.shape[0] + max_neighbors, np.float32)
+def _step_all(pos, vel, radius, pref_vel, max_speed, obstacles, orca, out):
+    size = obstacles.point.shape[0] + orca.max_neighbors
+    work = OrcaWork(np.empty((2 * size, 4), np.float32), np.empty(size, np.int64), np.empty(size, np.float32))
     n = pos.shape[0]
     for i in range(n):
-        out[i, 0], out[i, 1] = orca_velocity(
-            i, pos, vel, radius, n, pref_vel[i, 0], pref_vel[i, 1], max_speed[i], obst_point, obst_dir, obst_next,
-            obst_prev, obst_convex, obst_tree, neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
-            work_lines, work_idx, work_dist)
+        out[i, 0], out[i, 1] = orca_velocity(i, pos, vel, radius, n, pref_vel[i, 0], pref_vel[i, 1], max_speed[i],
+                                             obstacles, orca, work)
     return out
 
 
@@ -676,10 +699,10 @@ def orca_step_all(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, pref_vel
         pref_vel: (M, 2) preferred velocities.
         max_speed: (M,) maximum speeds.
         obstacles: output of `build_obstacles`.
-        neighbor_dist: see `orca_velocity`.
-        max_neighbors: see `orca_velocity`.
-        time_horizon: see `orca_velocity`.
-        time_horizon_obst: see `orca_velocity`.
+        neighbor_dist: see `OrcaConstants`.
+        max_neighbors: see `OrcaConstants`.
+        time_horizon: see `OrcaConstants`.
+        time_horizon_obst: see `OrcaConstants`.
         dt: time step (s).
 
     Returns:
@@ -687,9 +710,9 @@ def orca_step_all(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, pref_vel
     """
     pos = np.ascontiguousarray(pos, dtype=np.float64)
     out = np.empty_like(pos)
+    orca = OrcaConstants(neighbor_dist=float(neighbor_dist), max_neighbors=int(max_neighbors),
+                         time_horizon=float(time_horizon), time_horizon_obst=float(time_horizon_obst), dt=float(dt))
     return _step_all(pos, np.ascontiguousarray(vel, dtype=np.float64),
                      np.ascontiguousarray(radius, dtype=np.float64),
                      np.ascontiguousarray(pref_vel, dtype=np.float64),
-                     np.ascontiguousarray(max_speed, dtype=np.float64), obstacles.point, obstacles.direction,
-                     obstacles.next, obstacles.prev, obstacles.convex, obstacles.tree, float(neighbor_dist),
-                     int(max_neighbors), float(time_horizon), float(time_horizon_obst), float(dt), out)
+                     np.ascontiguousarray(max_speed, dtype=np.float64), obstacles, orca, out)

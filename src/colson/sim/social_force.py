@@ -26,11 +26,39 @@ The wall term is our extension for the corridor scenario; RGL never passes a bou
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from colson.sim.state import SocialForceParams
+
+
+class SocialForceConstants(NamedTuple):
+    """The model's constants as `sf_velocities` reads them, built once by `sf_constants`."""
+
+    tau: float
+    """Relaxation time (s)."""
+    u0: float
+    """Desired speed (m/s), the same for every agent."""
+    v0: float
+    """Pedestrian potential strength (m^2/s^2)."""
+    sigma: float
+    """Pedestrian potential range (m)."""
+    speed_cap: float
+    """Speed limit (m/s), speed_cap_factor * u0."""
+    cos_half_fov: float
+    """cos of half the field of view (cos(100 deg) for 200 deg)."""
+    out_of_view_weight: float
+    """Weight of a pair force from outside the field of view."""
+    h: float
+    """Forward-difference step (m) on the relative position."""
+    wall_u0: float
+    """Wall potential strength (m^2/s^2)."""
+    wall_range: float
+    """Wall potential range (m)."""
+    dt: float
+    """Time step (s), also the horizon of b's projected step."""
 
 
 @numba.njit(cache=True)
@@ -85,8 +113,7 @@ def _wall_force(px, py, segments, wall_u0, wall_range):
 
 
 @numba.njit(cache=True)
-def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, cos_half_fov, out_of_view_weight,
-                  h, wall_u0, wall_range, dt, out):
+def sf_velocities(pos, vel, goal, n, segments, sf, out):
     """New velocities of the first n agents after one social-force step (module docstring, steps 1-7).
 
     Callable from other njit kernels: the crowd simulator calls it once per environment with the humans first
@@ -113,19 +140,10 @@ def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, co
         goal: (M, 2) float64 goals g.
         n: number of leading rows that are agents.
         segments: (S, 2, 2) float64 wall edge endpoints (`Walls.segments`); S may be 0.
-        tau: relaxation time (s).
-        u0: desired speed (m/s), the same for every agent.
-        v0: pedestrian potential strength (m^2/s^2).
-        sigma: pedestrian potential range (m).
-        speed_cap: speed limit (m/s), speed_cap_factor * u0.
-        cos_half_fov: cos of half the field of view (cos(100 deg) for 200 deg).
-        out_of_view_weight: weight of a pair force from outside the field of view.
-        h: forward-difference step (m) on the relative position.
-        wall_u0: wall potential strength (m^2/s^2).
-        wall_range: wall potential range (m).
-        dt: time step (s), also the horizon of b's projected step.
+        sf: `SocialForceConstants`, from `sf_constants`.
         out: (M, 2) float64, rows 0..n-1 receive the new velocities.
     """
+    tau, u0, v0, sigma, dt, h = sf.tau, sf.u0, sf.v0, sf.sigma, sf.dt, sf.h
     inv_tau = 1.0 / tau
     has_walls = segments.shape[0] > 0
     for a in range(n):
@@ -148,15 +166,15 @@ def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, co
             gx = (_pair_potential(rx + h, ry, dbx, dby, lb2, v0, sigma) - base) / h
             gy = (_pair_potential(rx, ry + h, dbx, dby, lb2, v0, sigma) - base) / h
             # Strict '>', tested on the gradient G (not the force, not r_b - r_a) against e_a (3.5).
-            w = out_of_view_weight
-            if eax * gx + eay * gy > math.sqrt(gx * gx + gy * gy) * cos_half_fov:
+            w = sf.out_of_view_weight
+            if eax * gx + eay * gy > math.sqrt(gx * gx + gy * gy) * sf.cos_half_fov:
                 w = 1.0
             sx += w * -gx
             sy += w * -gy
         fx = inv_tau * (u0 * eax - vel[a, 0]) + sx
         fy = inv_tau * (u0 * eay - vel[a, 1]) + sy
         if has_walls:
-            wfx, wfy = _wall_force(pos[a, 0], pos[a, 1], segments, wall_u0, wall_range)
+            wfx, wfy = _wall_force(pos[a, 0], pos[a, 1], segments, sf.wall_u0, sf.wall_range)
             fx += wfx
             fy += wfy
         wx = vel[a, 0] + dt * fx
@@ -164,24 +182,23 @@ def sf_velocities(pos, vel, goal, n, segments, tau, u0, v0, sigma, speed_cap, co
         norm = math.sqrt(wx * wx + wy * wy)
         scale = 1.0
         if norm > 0.0:
-            scale = min(1.0, speed_cap / norm)
+            scale = min(1.0, sf.speed_cap / norm)
         out[a, 0] = wx * scale
         out[a, 1] = wy * scale
 
 
-def sf_constants(params: SocialForceParams) -> tuple[float, ...]:
-    """The scalar arguments of `sf_velocities` between `segments` and `dt`, in its order.
+def sf_constants(params: SocialForceParams, dt: float) -> SocialForceConstants:
+    """The kernel's constants for `params` and the time step `dt`, all cast to float (one specialisation).
 
     Computed the way the package does (cos(200 / 2 / 180 * pi), 1.3 * u0) so the constants match to the bit;
     that cosine is -0.1736481776669303, one ulp from the -0.17364817766693033 (cos of exactly 100 deg).
-
-    Returns:
-        (tau, u0, v0, sigma, speed_cap, cos_half_fov, out_of_view_weight, h, wall_u0, wall_range), all float.
     """
     p = params
-    return (float(p.tau), float(p.desired_speed), float(p.v0), float(p.sigma),
-            float(p.speed_cap_factor * p.desired_speed), math.cos(p.fov_deg / 2 / 180 * math.pi),
-            float(p.out_of_view_weight), float(p.fd_step), float(p.wall_u0), float(p.wall_range))
+    return SocialForceConstants(
+        tau=float(p.tau), u0=float(p.desired_speed), v0=float(p.v0), sigma=float(p.sigma),
+        speed_cap=float(p.speed_cap_factor * p.desired_speed), cos_half_fov=math.cos(p.fov_deg / 2 / 180 * math.pi),
+        out_of_view_weight=float(p.out_of_view_weight), h=float(p.fd_step), wall_u0=float(p.wall_u0),
+        wall_range=float(p.wall_range), dt=float(dt))
 
 
 _NO_SEGMENTS = np.zeros((0, 2, 2), dtype=np.float64)
@@ -219,5 +236,5 @@ def social_force_velocities(pos: np.ndarray, vel: np.ndarray, goal: np.ndarray, 
         raise ValueError(f"out must be a C-contiguous float64 array of shape {pos.shape}")
     elif any(np.may_share_memory(out, x) for x in (pos, vel, goal)):
         raise ValueError("out must not share memory with pos, vel or goal (the update reads the initial state)")
-    sf_velocities(pos, vel, goal, pos.shape[0], segs, *sf_constants(params), float(dt), out)
+    sf_velocities(pos, vel, goal, pos.shape[0], segs, sf_constants(params, dt), out)
     return out

@@ -339,7 +339,16 @@ class SimParams:
 
 
 ROBOT_DIM = 5
-"""Robot features: goal minus position (2), velocity (2), heading (1)."""
+"""Robot features: goal minus position (2), velocity (2), heading (1; see `heading_feature`)."""
+
+
+def heading_feature(theta, goal_dx, goal_dy, kinematics: str):
+    """The robot's fifth feature. Holonomic: its heading theta (rad; it never turns, so the feature is constant).
+    Unicycle: theta minus the direction of its goal, wrapped to [-pi, pi), what steering needs, and without the
+    jump from 2 pi to 0 that the heading itself makes whenever the robot faces +x."""
+    if kinematics == "holonomic":
+        return theta
+    return (np.asarray(theta) - np.arctan2(goal_dy, goal_dx) + np.pi) % (2 * np.pi) - np.pi
 HUMAN_DIM = 4
 """Pedestrian features: position minus robot position (2), velocity minus robot velocity (2)."""
 
@@ -349,7 +358,7 @@ class Observation:
     """What a policy sees, batched. Feature frames are world-aligned and centred on the robot."""
 
     robot: np.ndarray
-    """(B, 5) float32: goal - robot position, robot velocity, heading."""
+    """(B, 5) float32: goal - robot position, robot velocity, heading (`heading_feature`)."""
     humans: np.ndarray
     """(B, N, 4) float32: pedestrian position and velocity relative to the robot."""
     mask: np.ndarray
