@@ -8,7 +8,9 @@ a full training checkpoint such as last.safetensors). The family of the learner 
 qvwr, cawr).
 
 `act` takes a `colson.sim.state.Observation`, or the Gymnasium observation of colson.envs (the single env's
-dict, returning (2,), or the vector env's batched dict, returning (B, 2)).
+dict, returning (2,), or the vector env's batched dict, returning (B, 2)), and returns the env's commands for the
+kinematics the policy was trained with (`algos.common.action_to_command`): world-frame velocities (m/s) for a
+holonomic robot, (speed m/s, heading change rad) for a unicycle one.
 
 Guidance terms are (cost_fn, weight) pairs; cost_fn(x0_hat, k) gets x0_hat (B, 2) in action units, so the
 velocity it stands for is `policy.v_pref * x0_hat` (m/s), and returns a (B,) cost that the sampler lowers.
@@ -24,7 +26,7 @@ import torch
 
 from colson import checkpoint as ckpt
 from colson.algos import learner_spec
-from colson.algos.common import act_diffusion, act_gaussian, action_to_velocity, obs_to_tensors
+from colson.algos.common import act_diffusion, act_gaussian, action_to_command, obs_to_tensors
 from colson.algos.qvpo import best_of_n
 from colson.config import TrainConfig, from_dict
 from colson.nets.critic import TwinCritic
@@ -32,7 +34,7 @@ from colson.nets.denoiser import DiffusionActor
 from colson.nets.gaussian import GaussianActor
 from colson.nets.schedule import GuidanceTerm, row_noise, sample
 from colson.pretrained import PRETRAINED_DIR, SHIPPED
-from colson.sim.state import HUMAN_DIM, MAX_COORD, ROBOT_DIM, Observation, check_array
+from colson.sim.state import HUMAN_DIM, KINEMATICS, MAX_COORD, ROBOT_DIM, Observation, check_array, heading_feature
 
 ROBOT_STATE_FIELDS = ("px", "py", "vx", "vy", "gx", "gy", "theta")
 """The entries of `world_observation`'s robot_state, as its messages name them."""
@@ -75,11 +77,11 @@ class _TrainedPolicy:
                 policy's own stream (`reseed`). Deterministic policies ignore it.
 
         Returns:
-            (vx, vy) in m/s.
+            (vx, vy) in m/s; (speed m/s, heading change rad) for a unicycle policy.
         """
         if rng is not None and not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy.random.Generator or None; got {type(rng).__name__}")
-        obs = world_observation(robot_state, human_states)
+        obs = world_observation(robot_state, human_states, kinematics=self.config.sim.kinematics)
         noise = None
         if rng is not None and isinstance(self, DiffusionPolicy):
             noise = row_noise([rng], self.actor.schedule.num_steps, self.actor.action_dim,
@@ -133,7 +135,7 @@ def check_observation(obs: Observation, name: str = "obs") -> None:
 
 
 def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan),
-                      target_prev=(np.nan, np.nan)) -> Observation:
+                      target_prev=(np.nan, np.nan), kinematics: str = "holonomic") -> Observation:
     """One-row observation from world-frame quantities, in the simulator's feature layout.
 
     Every quantity must be a finite real number of magnitude at most MAX_COORD (1e4 m, m/s or rad); anything
@@ -145,6 +147,8 @@ def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan),
         human_states: (N, 4) rows (px, py, vx, vy) of the pedestrians, world frame; N may be 0.
         wall_point: (2,) nearest wall point for wall guidance; NaN for none.
         target_prev: (2,) companion target one step ago, for companion guidance; NaN for none.
+        kinematics: the robot's, as the policy was trained (`policy.config.sim.kinematics`): a unicycle robot's
+            heading enters relative to its goal's direction (`colson.sim.state.heading_feature`).
 
     Returns:
         `Observation` with B = 1.
@@ -168,8 +172,11 @@ def world_observation(robot_state, human_states, wall_point=(np.nan, np.nan),
     hs = check_array("human_states", hs.reshape(-1, 4))  # (N, 4)
     wall_point = check_array("wall_point", np.reshape(wall_point, -1), (2,), nan_rows=True)
     target_prev = check_array("target_prev", np.reshape(target_prev, -1), (2,), nan_rows=True)
+    if kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics must be one of {', '.join(KINEMATICS)}; got {kinematics!r}")
     px, py, vx, vy, gx, gy, theta = (float(v) for v in state)
-    robot = np.array([[gx - px, gy - py, vx, vy, theta]], dtype=np.float32)  # (1, 5)
+    heading = float(heading_feature(theta, gx - px, gy - py, kinematics))
+    robot = np.array([[gx - px, gy - py, vx, vy, heading]], dtype=np.float32)  # (1, 5)
     humans = (hs - np.array([px, py, vx, vy]))[None].astype(np.float32)  # (1, N, 4)
     return Observation(robot=robot, humans=humans, mask=np.ones(humans.shape[:2], bool),
                        robot_pos=np.array([[px, py]]), wall_point=wall_point.reshape(1, 2),
@@ -265,7 +272,7 @@ class DiffusionPolicy(_TrainedPolicy):
         a = act_diffusion(self.actor, self._inputs(obs), self.generator, noise=noise, guidance=guidance,
                           noise_scale=self.noise_scale, sampler=sampler, row_exact=row_exact,
                           exploration_std=0.0 if deterministic else self.exploration_std)
-        v = _finite_action(action_to_velocity(a.numpy().astype(np.float64), self.v_pref), self.name)
+        v = _finite_action(action_to_command(a.numpy(), self.config.sim), self.name)
         return v[0] if single else v
 
 
@@ -288,7 +295,7 @@ class GaussianPolicy(_TrainedPolicy):
                              f"({self.config.algo})")
         obs, single = _as_observation(obs)
         a = act_gaussian(self.actor, self._inputs(obs), deterministic=True, row_exact=row_exact)
-        v = _finite_action(action_to_velocity(a.astype(np.float64), self.v_pref), self.name)
+        v = _finite_action(action_to_command(a, self.config.sim), self.name)
         return v[0] if single else v
 
 
@@ -317,7 +324,7 @@ class BestOfNPolicy(DiffusionPolicy):
         with torch.inference_mode():
             best = best_of_n(self.actor, self.critic, self._inputs(obs), self.samples, generator=self.generator,
                              noise=noise, noise_scale=self.noise_scale, row_exact=row_exact).numpy()
-        v = _finite_action(action_to_velocity(best.astype(np.float64), self.v_pref), self.name)
+        v = _finite_action(action_to_command(best, self.config.sim), self.name)
         return v[0] if single else v
 
 

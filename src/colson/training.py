@@ -52,8 +52,8 @@ import torch
 
 from colson import checkpoint as ckpt
 from colson.algos import learner_spec
-from colson.algos.common import (LearnerBase, ObsSpec, ReplayBuffer, action_to_velocity, make_batch, obs_to_tensors,
-                                 pad_humans, returns_to_go, transition_columns, velocity_to_action)
+from colson.algos.common import (LearnerBase, ObsSpec, ReplayBuffer, action_to_command, command_to_action,
+                                 make_batch, obs_to_tensors, pad_humans, returns_to_go, transition_columns)
 from colson.config import ConfigError, TrainConfig, from_dict, from_yaml, to_dict, to_yaml
 from colson.io import atomic_write_text, folder_lock, remove_temp_files
 from colson.sim.env import BatchedCrowdEnv
@@ -165,7 +165,7 @@ def validate(algo: LearnerBase, cfg: TrainConfig) -> dict[str, float]:
             break
         vel = zero.copy()
         a = algo.act(obs_to_tensors(obs[active]), deterministic=True, generator=gen, averaged=True)
-        vel[active] = action_to_velocity(a, cfg.sim.robot_v_pref)
+        vel[active] = action_to_command(a, cfg.sim)
         obs, _, _, _, info = env.step(vel)
         pin_torch_threads(cfg.torch_threads)
         ended = active & (info["outcome"] != Outcome.RUNNING)
@@ -327,11 +327,9 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
              episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
     """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
     done = 0
-    v_pref = cfg.sim.robot_v_pref
     while done < cfg.prefill_episodes:
-        vel = env.orca_actions()
-        action = velocity_to_action(vel, v_pref)
-        obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
+        action = command_to_action(env.orca_actions(), cfg.sim)
+        obs2, r, term, trunc, info = env.step(action_to_command(action, cfg.sim))
         pin_torch_threads(cfg.torch_threads)
         _store(replay, obs, action, r, info["final_obs"], _terminal(cfg, term, trunc), trunc, episode_ids,
                info["episode_steps"], algo.replay_rows(action))
@@ -466,13 +464,12 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: st
     ep_steps: list[int] = []
     t_start, wall_start = time.perf_counter(), loop.wall_s
     eps_start = loop.episodes
-    v_pref = cfg.sim.robot_v_pref
     interrupted = None
     try:
         with _Signals() as signals:
             while loop.episodes < cfg.num_episodes:
                 action = algo.act(obs_to_tensors(obs), deterministic=False)
-                obs2, r, term, trunc, info = env.step(action_to_velocity(action, v_pref))
+                obs2, r, term, trunc, info = env.step(action_to_command(action, cfg.sim))
                 pin_torch_threads(cfg.torch_threads)
                 if not algo.OFFLINE:
                     _store(replay, obs, action, r, info["final_obs"], _terminal(cfg, term, trunc), trunc,

@@ -129,6 +129,30 @@ def velocity_to_action(velocity: np.ndarray, v_pref: float) -> np.ndarray:
     return (v / v_pref).astype(np.float32)
 
 
+def action_to_command(action: np.ndarray, params) -> np.ndarray:
+    """Algorithm actions a in [-1, 1]^2 -> the env's commands for `params.kinematics` (a SimParams).
+
+    holonomic: the velocity of `action_to_velocity`. unicycle: speed v_pref (a_0 + 1) / 2 in [0, v_pref] (CrowdNav's
+    unicycle robot does not reverse) and heading change max_rotation a_1 (rad, applied before the step's move).
+
+    Returns:
+        (B, 2) float64.
+    """
+    if params.kinematics == "holonomic":
+        return action_to_velocity(action, params.robot_v_pref)
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return np.stack([params.robot_v_pref * (a[..., 0] + 1.0) / 2.0, params.max_rotation * a[..., 1]], -1)
+
+
+def command_to_action(command: np.ndarray, params) -> np.ndarray:
+    """Inverse of `action_to_command` (float32, clipped to the box), for the demonstrations of the pre-fill."""
+    if params.kinematics == "holonomic":
+        return velocity_to_action(command, params.robot_v_pref)
+    c = np.asarray(command, dtype=np.float64)
+    a = np.stack([2.0 * c[..., 0] / params.robot_v_pref - 1.0, c[..., 1] / params.max_rotation], -1)
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Observations
 

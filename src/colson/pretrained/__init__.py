@@ -3,11 +3,13 @@ a CLI option can be checked against the shipped names without loading a network.
 
 Each sidecar (NAME.json) may carry "guidance_weights", {term: weight}: the weight a guidance term given without
 one takes for that policy (`colson.api.guidance_weights`), tuned on the val split (docs/RESULTS.md, Tables III-IV).
-qsm-a carries wall 300 and companion 60; qsm carries none, so a bare term with it asks for NAME:WEIGHT.
+qsm-a carries wall 300 and companion 60; qsm and qsm-a-unicycle carry none, so a bare term with them asks for
+NAME:WEIGHT.
 """
 
 from pathlib import Path
 
 PRETRAINED_DIR = Path(__file__).resolve().parent
-SHIPPED = {"qsm-a": "qsm-a.safetensors", "qsm": "qsm.safetensors"}
-"""Shipped name -> weights file in PRETRAINED_DIR (with its .json sidecar)."""
+SHIPPED = {"qsm-a": "qsm-a.safetensors", "qsm": "qsm.safetensors", "qsm-a-unicycle": "qsm-a-unicycle.safetensors"}
+"""Shipped name -> weights file in PRETRAINED_DIR (with its .json sidecar). qsm-a-unicycle is QSM-A trained with
+CrowdNav's unicycle (differential-drive) kinematics (configs/qsm-a-unicycle-cpu.yaml, seed 0), beyond the paper."""
