@@ -247,9 +247,81 @@ def test_clip_speed_maps_nan_and_inf_to_zero(v):
     np.testing.assert_array_equal(cv.clip_speed(v, 1.0), [0.0, 0.0])
 
 
-def test_fill_twist_is_planar_with_no_rotation():
+def test_fill_twist_sets_the_planar_command_and_zeroes_the_rest():
     t = cv.fill_twist(_twist(), 0.4, -0.2)
     assert (t.linear.x, t.linear.y, t.linear.z) == (0.4, -0.2, 0.0)
     assert (t.angular.x, t.angular.y, t.angular.z) == (0.0, 0.0, 0.0)
     t = cv.fill_twist(_twist())
-    assert (t.linear.x, t.linear.y) == (0.0, 0.0)
+    assert (t.linear.x, t.linear.y, t.angular.z) == (0.0, 0.0, 0.0)
+    t = cv.fill_twist(_twist(), 0.3, 0.0, -0.5)
+    assert (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z) == (0.3, 0, 0, 0, 0, -0.5)
+
+
+@pytest.mark.parametrize("angle, yaw", [(0.0, 0.0), (0.7, 1.2), (-2.0, math.pi)])
+def test_a_holonomic_action_is_a_bounded_body_frame_velocity(angle, yaw):
+    """The policy-frame velocity turned back to the world, bounded radially, seen from the body; no rotation."""
+    v_world = cv.rotate([0.0, 2.0], -angle)
+    got = cv.action_to_body_twist([0.0, 2.0], "holonomic", yaw, v_pref=0.5, dt=0.25, angle=angle)
+    np.testing.assert_allclose(cv.rotate((got.vx, got.vy), yaw), 0.5 * v_world / 2.0, atol=1e-12)
+    assert got.wz == 0.0
+    assert cv.action_to_body_twist([0.3, 0.0], "holonomic", math.pi / 2, 1.0, 0.25) == pytest.approx((0.0, -0.3, 0.0))
+
+
+@pytest.mark.parametrize("action, want", [
+    ((0.8, 0.1), (0.8, 0.0, 0.4)),  # linear.x = speed, angular.z = rotation / dt
+    ((-0.3, -0.2), (-0.3, 0.0, -0.8)),  # reversing, turning right
+    ((2.0, 0.0), (1.0, 0.0, 0.0)),  # speed bounded by v_pref
+    ((0.5, 3.0), (0.5, 0.0, math.pi / 4 / 0.25)),  # rotation bounded by max_rotation, as the simulator clips it
+])
+def test_a_unicycle_action_is_forward_speed_and_turn_rate(action, want):
+    got = cv.action_to_body_twist(action, "unicycle", yaw=1.3, v_pref=1.0, dt=0.25, angle=0.6,
+                                  max_rotation=math.pi / 4)
+    assert got == pytest.approx(want)
+
+
+def test_the_unicycle_turn_rate_integrates_to_the_simulators_heading_change():
+    """Over one step of dt, angular.z = rotation / dt turns the base by the heading change the simulator applies."""
+    from colson.sim.kernels import robot_velocity
+
+    vel, theta = np.empty((1, 2)), np.empty(1)
+    robot_velocity(np.array([[0.6, 0.3]]), np.array([1.0]), False, vel, theta)
+    got = cv.action_to_body_twist((0.6, 0.3), "unicycle", 1.0, 1.0, 0.25, max_rotation=math.pi / 4)
+    assert 1.0 + got.wz * 0.25 == pytest.approx(theta[0]) and got.vx == pytest.approx(np.hypot(*vel[0]))
+
+
+@pytest.mark.parametrize("kinematics", cv.KINEMATICS)
+@pytest.mark.parametrize("action", [(NAN, 0.0), (0.0, INF), (-INF, NAN)])
+def test_a_non_finite_action_is_a_zero_command(kinematics, action):
+    assert cv.action_to_body_twist(action, kinematics, 0.0, 1.0, 0.25) == (0.0, 0.0, 0.0)
+
+
+def test_unknown_kinematics_are_refused():
+    with pytest.raises(ValueError, match="kinematics must be one of holonomic, unicycle; got 'ackermann'"):
+        cv.action_to_body_twist((0.0, 0.0), "ackermann", 0.0, 1.0, 0.25)
+
+
+def _track_msg(track_id="person_3", pos=(1.0, 2.0, 0.0), vel=(0.5, -0.25, 0.0)):
+    return NS(child_frame_id=track_id,
+              pose=NS(pose=NS(position=NS(x=pos[0], y=pos[1], z=pos[2]), orientation=NS(x=NAN, y=0, z=0, w=0))),
+              twist=NS(twist=NS(linear=NS(x=vel[0], y=vel[1], z=vel[2]), angular=NS(x=NAN, y=0.0, z=0.0))))
+
+
+def test_a_track_is_an_id_a_position_and_a_world_frame_velocity():
+    track = cv.odometry_to_track(_track_msg())
+    assert track.id == "person_3"
+    np.testing.assert_array_equal(track.position, [1.0, 2.0])
+    np.testing.assert_array_equal(track.velocity, [0.5, -0.25])  # as given: world frame, not turned by a yaw
+    assert cv.odometry_to_track(_track_msg(track_id="")) is None  # the heartbeat
+
+
+@pytest.mark.parametrize("field, bad, message", [
+    ("pose.pose.position.x", NAN, "pose.pose.position.x is nan, not a finite number"),
+    ("pose.pose.position.z", INF, "pose.pose.position.z is inf, not a finite number"),
+    ("pose.pose.position.y", 1e30, "|pose.pose.position.y| = 1e+30 m exceeds the bound of 10000 m"),
+    ("twist.twist.linear.y", -INF, "twist.twist.linear.y is -inf, not a finite number"),
+    ("twist.twist.linear.x", 1e3, "|twist.twist.linear.x| = 1000 m/s exceeds the bound of 100 m/s")])
+def test_a_track_with_a_bad_value_is_refused_naming_the_field(field, bad, message):
+    msg = _track_msg()
+    setattr(*_field(msg, field), bad)
+    with pytest.raises(cv.InvalidInput, match=f"^{re.escape(message)}$"):
+        cv.odometry_to_track(msg)

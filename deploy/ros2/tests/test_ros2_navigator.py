@@ -7,8 +7,8 @@ from types import SimpleNamespace as NS
 import numpy as np
 import pytest
 
-from colson_ros2.conversions import InvalidInput, RobotState, odometry_to_state, rotate
-from colson_ros2.navigator import STATUSES, Command, Navigator, NavigatorConfig
+from colson_ros2.conversions import InvalidInput, RobotState, Track, odometry_to_state, rotate
+from colson_ros2.navigator import STATUSES, Command, Navigator, NavigatorConfig, read_guidance
 
 NAN, INF = float("nan"), float("inf")
 
@@ -46,12 +46,12 @@ def test_stops_until_every_input_is_there_and_fresh_then_at_the_goal():
     assert nav.step(0.6).status == "stale_pedestrians"
     nav.update_pedestrians(np.zeros((0, 2)), 0.6)
     nav.update_robot(RobotState(0.1, 3.8, 0.0, 0.0, 0.0), 0.6)  # within 0.3 m
-    assert nav.step(0.6) == Command(0.0, 0.0, "goal_reached")
+    assert nav.step(0.6) == Command(0.0, 0.0, "goal_reached", "goal 1 at (0, 4)")
     nav.update_robot(RobotState(0.0, 3.0, 0.0, 0.0, 0.0), 0.7)  # drifted away: still done
     assert nav.step(0.7).status == "goal_reached"
-    nav.set_goal((0.0, 4.0))  # the same goal repeated
-    assert nav.step(0.7).status == "goal_reached"
-    nav.set_goal((0.0, -4.0))
+    assert not nav.set_goal((0.0, 4.0))  # the same goal repeated
+    assert nav.step(0.7).status_line() == "goal_reached: goal 1 at (0, 4)"
+    assert nav.set_goal((0.0, -4.0))
     assert nav.step(0.7).status == "ok"
 
 
@@ -139,16 +139,16 @@ def test_tiny_policy_with_guidance_gives_bounded_finite_commands(tiny_policy):
             cmds.append(nav.step(0.25 * k))
         return np.array([(c.vx, c.vy) for c in cmds])
 
-    plain, guided = run(), run(wall_weight=1.0, companion_weight=2.0)
+    plain, guided = run(), run(guidance="wall:1 companion:2")
     for v in (plain, guided):
         assert np.isfinite(v).all() and (np.linalg.norm(v, axis=1) <= 0.5 + 1e-9).all()
     np.testing.assert_array_equal(plain, run())  # the seed fixes the sampling noise
     assert not np.allclose(plain, guided)
-    torch_sampler = run(wall_weight=1.0, companion_weight=2.0, guided_sampler="torch")  # the oracle, to rounding
+    torch_sampler = run(guidance="wall:1 companion:2", guided_sampler="torch")  # the oracle, to rounding
     np.testing.assert_allclose(guided, torch_sampler, atol=1e-5)
-    best_of_4 = run(wall_weight=1.0, companion_weight=2.0, guidance_samples=4)
+    best_of_4 = run(guidance="wall:1, companion:2", guidance_samples=4)
     assert np.isfinite(best_of_4).all() and (np.linalg.norm(best_of_4, axis=1) <= 0.5 + 1e-9).all()
-    np.testing.assert_array_equal(best_of_4, run(wall_weight=1.0, companion_weight=2.0, guidance_samples=4))
+    np.testing.assert_array_equal(best_of_4, run(guidance="wall:1 companion:2", guidance_samples=4))
 
 
 def test_policies_the_node_cannot_run_are_refused(tmp_path):
@@ -158,9 +158,8 @@ def test_policies_the_node_cannot_run_are_refused(tmp_path):
         Navigator(NavigatorConfig(policy=str(tmp_path / "missing.safetensors")))
     with pytest.raises(ValueError, match="v_pref must be a finite number > 0"):
         NavigatorConfig(v_pref=0.0)
-    with pytest.raises(ValueError, match="wall_weight"):
-        NavigatorConfig(wall_weight=-1.0)
-    assert NavigatorConfig(wall_weight=1.5).guidance == ("wall:1.5",)
+    with pytest.raises(ValueError, match="v_pref must be a finite number > 0; got True"):
+        NavigatorConfig(v_pref=True)
     with pytest.raises(ValueError, match="guided_sampler must be one of compiled, torch"):
         NavigatorConfig(guided_sampler="jit")
     with pytest.raises(ValueError, match="guidance_samples must be an integer >= 1"):
@@ -328,3 +327,137 @@ def test_tiny_policy_is_finite_up_to_the_coordinate_bound_and_absurd_inputs_neve
     with pytest.raises(InvalidInput):
         nav.update_robot(RobotState(1e30, -1e30, 0.0, 0.0, 0.0), 0.1)
     assert nav.step(0.1)[:3] == (0.0, 0.0, "invalid_odometry")
+
+
+def test_a_new_goal_ends_the_last_goals_goal_reached_at_once():
+    nav = Navigator(NavigatorConfig(), robot=Capture())
+    _ready(nav, robot=(0.0, 3.9), goal=(0.0, 4.0))
+    assert nav.step(0.0).status_line() == "goal_reached: goal 1 at (0, 4)" and nav.goal_id == 1
+    assert nav.set_goal((2.0, 1.0))
+    assert nav.check(0.0) == Command(0.0, 0.0, "ok") and nav.goal_id == 2  # before any step
+    nav.update_robot(RobotState(2.0, 1.1, 0.0, 0.0, 0.3), 0.1)
+    assert nav.step(0.1).status_line() == "goal_reached: goal 2 at (2, 1)"
+    np.testing.assert_array_equal(nav.goal, [2.0, 1.0])
+
+
+def _tracked(**cfg):
+    nav = Navigator(NavigatorConfig(pedestrian_input="tracks", **cfg), robot=Capture())
+    nav.set_goal((0.0, 4.0))
+    return nav
+
+
+def test_tracks_keep_the_latest_message_per_id_and_drop_old_ones():
+    nav = _tracked(track_timeout=1.0)
+    nav.update_robot(RobotState(0.0, -4.0, 0.1, 0.2, 0.0), 0.0)
+    assert nav.step(0.0).status == "no_pedestrians"
+    nav.update_track(Track("a", (1.0, 0.0), (0.5, 0.0)), 0.0)
+    nav.update_track(Track("b", (-1.0, 1.0), (0.0, -0.5)), 0.0)
+    nav.update_track(Track("a", (1.1, 0.0), (0.4, 0.0)), 0.1)  # a newer message of a replaces the older
+    assert _moving(nav.step(0.1))
+    np.testing.assert_allclose(nav.robot.obs.humans[0], [[1.1, 4.0, 0.3, -0.2], [-1.0, 5.0, -0.1, -0.7]],
+                               atol=1e-6)  # relative to the robot, velocities as the tracker gave them
+    nav.update_robot(RobotState(0.0, -4.0, 0.0, 0.0, 0.0), 1.05)
+    nav.update_track(Track("a", (1.2, 0.0), (0.4, 0.0)), 1.05)
+    assert _moving(nav.step(1.05))
+    assert nav.robot.obs.humans.shape == (1, 1, 4)  # b, not heard of for over a second, has left
+    nav.update_robot(RobotState(0.0, -4.0, 0.0, 0.0, 0.0), 1.6)
+    assert nav.step(1.6).status == "stale_pedestrians"  # no message of any track for 0.55 s
+    nav.update_track(None, 1.6)  # the tracker's heartbeat: the update is complete
+    assert _moving(nav.step(1.6))
+    nav.update_robot(RobotState(0.0, -4.0, 0.0, 0.0, 0.0), 2.2)
+    nav.update_track(None, 2.2)
+    assert _moving(nav.step(2.2)) and nav.robot.obs.humans.shape == (1, 0, 4)  # nobody around, and fresh
+
+
+def test_a_refused_track_stops_the_robot_until_that_id_is_valid_again_or_gone():
+    nav = _tracked(track_timeout=1.0)
+    nav.update_robot(RobotState(0.0, -4.0, 0.0, 0.0, 0.0), 0.0)
+    nav.update_track(Track("a", (1.0, 0.0), (0.0, 0.0)), 0.0)
+    nav.update_track(Track("b", (2.0, 0.0), (0.0, 0.0)), 0.0)
+    with pytest.raises(InvalidInput, match=r"track 'a' velocity\[1\] is nan"):
+        nav.update_track(Track("a", (1.0, 0.0), (0.0, NAN)), 0.1)
+    nav.refuse_track("a", "twist.twist.linear.y is nan, not a finite number", 0.1)
+    cmd = nav.step(0.1)
+    assert cmd.status_line() == "invalid_pedestrians: track 'a': twist.twist.linear.y is nan, not a finite number"
+    assert (cmd.vx, cmd.vy) == (0.0, 0.0)
+    nav.update_track(Track("b", (2.0, 0.1), (0.0, 0.0)), 0.2)  # another track's valid message is not enough
+    assert nav.step(0.2).status == "invalid_pedestrians"
+    nav.update_track(Track("a", (1.0, 0.1), (0.0, 0.4)), 0.3)
+    assert _moving(nav.step(0.3))
+    nav.refuse_track("b", "pose.pose.position.x is inf, not a finite number", 0.4)
+    assert nav.step(0.4).status == "invalid_pedestrians"
+    for t in (0.8, 1.2, 1.5):  # b is never heard of again: after track_timeout it is gone, refusal and all
+        nav.update_robot(RobotState(0.0, -4.0, 0.0, 0.0, 0.0), t)
+        nav.update_track(Track("a", (1.0, 0.1), (0.0, 0.4)), t)
+    assert _moving(nav.step(1.5)) and nav.robot.obs.humans.shape == (1, 1, 4)
+
+
+def test_a_unicycle_policy_sees_its_heading_and_commands_speed_and_turn_rate():
+    sim = NS(kinematics="unicycle", max_rotation=math.pi / 4, dt=0.25)
+    nav = Navigator(NavigatorConfig(), robot=Capture((0.6, 0.1)), sim=sim)
+    _ready(nav, robot=(1.0, 1.0), goal=(4.0, 1.0), yaw=0.3)  # the goal lies along +x: the policy frame turns by pi/2
+    cmd = nav.step(0.0)
+    assert nav.robot.obs.robot[0, 4] == pytest.approx(0.3)  # heading 0.3 + pi/2 less the goal's pi/2
+    assert cmd.status == "ok" and (cmd.vx, cmd.vy, cmd.wz) == pytest.approx((0.6, 0.0, 0.4))
+    holonomic = Navigator(NavigatorConfig(), robot=Capture((0.0, 0.6)))
+    _ready(holonomic, robot=(1.0, 1.0), goal=(4.0, 1.0), yaw=0.3)
+    assert holonomic.step(0.0).wz == 0.0 and holonomic.robot.obs.robot[0, 4] == pytest.approx(math.pi / 2)
+
+
+def test_a_unicycle_checkpoint_is_driven_with_its_kinematics(tiny_unicycle_policy):
+    nav = Navigator(NavigatorConfig(policy=str(tiny_unicycle_policy)))
+    assert nav.kinematics == "unicycle"
+    _ready(nav)
+    cmd = nav.step(0.0)
+    assert cmd.status == "ok" and cmd.vy == 0.0 and abs(cmd.vx) <= 1.0 and abs(cmd.wz) <= math.pi / 4 / 0.25 + 1e-9
+
+
+def test_the_shipped_unicycle_policy_heads_for_its_goal():
+    nav = Navigator(NavigatorConfig(policy="qsm-a-unicycle"))
+    assert nav.kinematics == "unicycle"
+    _ready(nav, robot=(0.0, 0.0), goal=(4.0, 0.0), yaw=math.pi / 2)  # facing +y, the goal along +x
+    cmd = nav.step(0.0)
+    assert cmd.status == "ok" and cmd.vy == 0.0 and 0.0 <= cmd.vx <= 1.0
+    assert -math.pi / 4 / 0.25 - 1e-9 <= cmd.wz < 0.0  # turns right, toward the goal
+
+
+def test_warm_up_runs_the_policy_and_leaves_the_first_real_step_as_it_was(tiny_policy):
+    cfg = NavigatorConfig(policy=str(tiny_policy), guidance="wall:1")
+    cold, warm = Navigator(cfg), Navigator(cfg)
+    warm.warm_up()
+    assert warm.status(0.0) == "no_odometry" and warm.goal is None
+    for nav in (cold, warm):
+        _ready(nav)
+        nav.set_walls(np.array([[[-1.0, -5.0], [-1.0, 5.0]]]))
+    assert cold.step(0.0) == warm.step(0.0) and cold.step(0.25) == warm.step(0.25)
+
+
+def test_reconfigure_rebuilds_the_policy_for_new_guidance_and_refuses_configure_fields(tiny_policy):
+    nav = Navigator(NavigatorConfig(policy=str(tiny_policy)))
+    unguided = nav.robot
+    nav.reconfigure(NavigatorConfig(policy=str(tiny_policy), v_pref=0.4))
+    assert nav.robot is unguided and nav.cfg.v_pref == 0.4
+    nav.reconfigure(NavigatorConfig(policy=str(tiny_policy), v_pref=0.4, guidance="companion:2"))
+    assert nav.robot is not unguided and nav.robot.terms == (("companion", 2.0),)
+    for change in ({"policy": "qsm"}, {"period": 0.1}, {"pedestrian_input": "tracks"}):
+        with pytest.raises(ValueError, match=f"{next(iter(change))} cannot change while the navigator runs"):
+            nav.reconfigure(NavigatorConfig(**{"policy": str(tiny_policy), **change}))
+    assert nav.cfg.guidance == "companion:2"
+
+
+@pytest.mark.parametrize("text, want", [
+    ("", ()), ("wall:2", (("wall", 2.0),)), ("wall companion:60", (("wall", 300.0), ("companion", 60.0))),
+    (" companion, wall:0 ", (("companion", 60.0), ("wall", 0.0)))])
+def test_guidance_terms_read_as_colson_reads_them(text, want):
+    """A bare name takes the shipped qsm-a's tuned weight, as `colson eval --guidance wall` does."""
+    assert read_guidance(text, "qsm-a") == want
+
+
+@pytest.mark.parametrize("text, message", [
+    ("walls", "unknown term 'walls'"), ("wall:x", "guidance weight must be a number"),
+    ("wall:-1", "finite number >= 0"), ("wall:inf", "finite number >= 0"), ("wall wall:2", "each NAME once"), (3.0, "got 3.0")])
+def test_bad_guidance_terms_are_refused_naming_the_allowed_ones(text, message):
+    with pytest.raises(ValueError, match=r"^guidance must be NAME\[:WEIGHT\] terms separated by spaces, NAME one of "
+                                         r"wall, companion and WEIGHT a finite number >= 0") as info:
+        NavigatorConfig(guidance=text)
+    assert message in str(info.value)

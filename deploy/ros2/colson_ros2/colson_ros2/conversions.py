@@ -269,8 +269,85 @@ def world_to_body(v_world, yaw: float) -> np.ndarray:
     return rotate(v_world, -yaw)
 
 
-def fill_twist(msg, vx: float = 0.0, vy: float = 0.0):
-    """Set a geometry_msgs/Twist to a planar body-frame velocity; every other component 0 (heading held)."""
+class Track(NamedTuple):
+    """One tracked pedestrian, world frame."""
+
+    id: str
+    position: np.ndarray
+    """(2,) m."""
+    velocity: np.ndarray
+    """(2,) m/s."""
+
+
+def odometry_to_track(msg) -> Track | None:
+    """nav_msgs/Odometry as one pedestrian track: `child_frame_id` is the pedestrian's ID, `pose.pose.position`
+    its position and `twist.twist.linear` its velocity, both in the world frame (`header.frame_id`). The twist
+    is not in a body frame as REP 105 has it for a robot: a tracked pedestrian has none, and trackers estimate
+    velocities in their fixed frame. Orientation and angular velocity are not read.
+
+    Returns:
+        The track, or None for a heartbeat (an empty `child_frame_id`): "this update is complete", which keeps
+        the pedestrian input fresh when nobody is tracked.
+
+    Raises:
+        InvalidInput: a position coordinate or linear velocity component NaN or infinite, a position beyond
+            `MAX_COORDINATE` or a velocity component beyond `MAX_SPEED`.
+    """
+    track_id = str(msg.child_frame_id)
+    if not track_id:
+        return None
+    pose, twist = msg.pose.pose, msg.twist.twist
+    xyz = [checked(f"pose.pose.position.{k}", getattr(pose.position, k), MAX_COORDINATE) for k in "xyz"]
+    vel = [checked(f"twist.twist.linear.{k}", getattr(twist.linear, k), MAX_SPEED, "m/s") for k in "xyz"]
+    return Track(track_id, checked_points("pose.pose.position", xyz[:2]), np.array(vel[:2]))
+
+
+KINEMATICS = ("holonomic", "unicycle")
+"""Robot kinematics a policy can be trained with (colson's `SimParams.kinematics`)."""
+
+
+class BodyTwist(NamedTuple):
+    """A planar command in the body frame, as cmd_vel carries it."""
+
+    vx: float
+    """linear.x, forward (m/s)."""
+    vy: float
+    """linear.y, left (m/s); 0 for a unicycle."""
+    wz: float
+    """angular.z, counter-clockwise (rad/s); 0 for a holonomic base, which keeps its heading."""
+
+
+def action_to_body_twist(action, kinematics: str, yaw: float, v_pref: float, dt: float, angle: float = 0.0,
+                         max_rotation: float = math.inf) -> BodyTwist:
+    """A policy's action (2,) as the body-frame command that executes it, for the kinematics it was trained with.
+
+    - holonomic: the action is a velocity in the policy frame. It is turned back into the world frame (by
+      -`angle`), its speed bounded radially by `v_pref`, then expressed in the body frame: (vx, vy, 0).
+    - unicycle: the action is (speed, rotation), and the simulator turns the heading by `rotation` and then
+      moves at `speed` for one step of `dt` seconds. Both are frame-free, so linear.x = speed (bounded to
+      +-`v_pref`) and angular.z = rotation / dt (rotation bounded to +-`max_rotation`, the simulator's clip).
+
+    A NaN or infinite action gives a zero command.
+
+    Raises:
+        ValueError: kinematics not one of KINEMATICS.
+    """
+    if kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics must be one of {', '.join(KINEMATICS)}; got {kinematics!r}")
+    a = np.asarray(action, dtype=np.float64).reshape(2)
+    if not np.isfinite(a).all():
+        return BodyTwist(0.0, 0.0, 0.0)
+    if kinematics == "holonomic":
+        vx, vy = world_to_body(clip_speed(rotate(a, -angle), v_pref), yaw)
+        return BodyTwist(float(vx), float(vy), 0.0)
+    speed = min(max(float(a[0]), -v_pref), v_pref)
+    rotation = min(max(float(a[1]), -max_rotation), max_rotation)
+    return BodyTwist(speed, 0.0, rotation / dt)
+
+
+def fill_twist(msg, vx: float = 0.0, vy: float = 0.0, wz: float = 0.0):
+    """Set a geometry_msgs/Twist to a planar body-frame command (linear.x, linear.y, angular.z); the other three
+    components 0."""
     msg.linear.x, msg.linear.y, msg.linear.z = float(vx), float(vy), 0.0
-    msg.angular.x, msg.angular.y, msg.angular.z = 0.0, 0.0, 0.0
+    msg.angular.x, msg.angular.y, msg.angular.z = 0.0, 0.0, float(wz)
     return msg
