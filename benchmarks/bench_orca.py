@@ -16,7 +16,7 @@ import time
 import numba
 import numpy as np
 
-from colson.sim.orca import build_obstacles, orca_velocity
+from colson.sim.orca import OrcaConstants, OrcaWork, build_obstacles, orca_velocity
 
 DT, NEIGHBOR_DIST, MAX_NEIGHBORS, HORIZON, HORIZON_OBST = 0.25, 10.0, 10, 5.0, 5.0
 RADIUS, STEPS = 0.31, 40
@@ -32,13 +32,11 @@ def scenes(n: int, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 @numba.njit(cache=True)
-def _run_colson(starts, goals, obst_point, obst_dir, obst_next, obst_prev, obst_convex, obst_tree, dt,
-                neighbor_dist, max_neighbors, horizon, horizon_obst, agent_radius):
+def _run_colson(starts, goals, obstacles, orca, agent_radius):
     # Settings arrive as runtime values, as in the simulator (module constants would be compiled in).
     count, n = starts.shape[0], starts.shape[1]
-    size = obst_point.shape[0] + max_neighbors
-    work_lines, work_idx, work_dist = np.empty((2 * size, 4), np.float32), np.empty(size, np.int64), np.empty(
-        size, np.float32)
+    size = obstacles.point.shape[0] + orca.max_neighbors
+    work = OrcaWork(np.empty((2 * size, 4), np.float32), np.empty(size, np.int64), np.empty(size, np.float32))
     radius = np.full(n, agent_radius)
     vel = np.zeros((n, 2))
     new = np.zeros((n, 2))
@@ -52,21 +50,19 @@ def _run_colson(starts, goals, obst_point, obst_dir, obst_next, obst_prev, obst_
                 norm = np.sqrt(gx * gx + gy * gy)
                 if norm > 1.0:
                     gx, gy = gx / norm, gy / norm
-                new[i, 0], new[i, 1] = orca_velocity(
-                    i, pos, vel, radius, n, gx, gy, 1.0, obst_point, obst_dir, obst_next, obst_prev, obst_convex,
-                    obst_tree, neighbor_dist, max_neighbors, horizon, horizon_obst, dt, work_lines, work_idx,
-                    work_dist)
+                new[i, 0], new[i, 1] = orca_velocity(i, pos, vel, radius, n, gx, gy, 1.0, obstacles, orca, work)
                 calls += 1
             for i in range(n):
                 vel[i, 0], vel[i, 1] = new[i, 0], new[i, 1]
-                pos[i, 0] += new[i, 0] * dt
-                pos[i, 1] += new[i, 1] * dt
+                pos[i, 0] += new[i, 0] * orca.dt
+                pos[i, 1] += new[i, 1] * orca.dt
     return calls
 
 
 def run_colson(starts, goals, obstacles) -> float:
-    args = (obstacles.point, obstacles.direction, obstacles.next, obstacles.prev, obstacles.convex, obstacles.tree,
-            DT, NEIGHBOR_DIST, MAX_NEIGHBORS, HORIZON, HORIZON_OBST, RADIUS)
+    orca = OrcaConstants(neighbor_dist=NEIGHBOR_DIST, max_neighbors=MAX_NEIGHBORS, time_horizon=HORIZON,
+                         time_horizon_obst=HORIZON_OBST, dt=DT)
+    args = (obstacles, orca, RADIUS)
     _run_colson(starts[:1], goals[:1], *args)
     best = np.inf
     for _ in range(5):
