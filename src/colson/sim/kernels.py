@@ -18,6 +18,7 @@ fast path. Compiled callees (`orca_velocity`, `sf_velocities`) get the NamedTupl
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 from typing import NamedTuple
@@ -34,34 +35,10 @@ RUNNING, SUCCESS, COLLISION, TIMEOUT = 0, 1, 2, 3
 COL_NONE, COL_HUMAN, COL_WALL = 0, 1, 2
 
 
-class CrowdArrays(NamedTuple):
-    """The arrays of a `CrowdState` (all but the `case` bookkeeping) that the kernels read and `transition`
-    advances; the same memory, not copies."""
-
-    robot_pos: np.ndarray
-    """(B, 2) float64."""
-    robot_vel: np.ndarray
-    """(B, 2) float64, the last executed velocity."""
-    robot_theta: np.ndarray
-    """(B,) float64 heading (rad)."""
-    robot_goal: np.ndarray
-    """(B, 2) float64."""
-    human_pos: np.ndarray
-    """(B, N, 2) float64."""
-    human_vel: np.ndarray
-    """(B, N, 2) float64."""
-    human_goal: np.ndarray
-    """(B, N, 2) float64."""
-    human_mask: np.ndarray
-    """(B, N) bool."""
-    human_speed: np.ndarray
-    """(B, N) float64 ORCA maximum speed of each pedestrian (m/s)."""
-    time: np.ndarray
-    """(B,) float64 episode time (s)."""
-    target: np.ndarray
-    """(B,) int64 index of the companion target pedestrian, -1 for none."""
-    target_prev_pos: np.ndarray
-    """(B, 2) float64 the target's position one step ago."""
+CrowdArrays = NamedTuple("CrowdArrays", [(f.name, np.ndarray) for f in dataclasses.fields(CrowdState)
+                                          if f.name != "case"])
+CrowdArrays.__doc__ = """The arrays of a `CrowdState` (all but the `case` bookkeeping; shapes and units there) that
+the kernels read and `transition` advances; the same memory, not copies."""
 
 
 _crowd_fields = operator.attrgetter(*CrowdArrays._fields)
