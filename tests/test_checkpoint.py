@@ -95,15 +95,17 @@ def test_unknown_policy_names_list_the_shipped_ones():
 
 
 def test_checkpoints_from_before_the_manifest_load_as_before():
-    """The shipped policies and the result candidates have no sha256 manifest; their size check still holds."""
-    paths = [PRETRAINED_DIR / f"{name}.safetensors" for name in SHIPPED]
+    """qsm-a, qsm and the result candidates have no sha256 manifest; their size check still holds."""
+    paths = [PRETRAINED_DIR / f"{name}.safetensors" for name in ("qsm-a", "qsm")]
     paths += sorted((Path(__file__).parents[1] / "docs" / "results" / "candidates").glob("*/best.safetensors"))
     for path in paths:
         meta = ckpt.read_meta(path)
-        assert "sha256" not in meta and meta["kind"] == "policy"
+        assert "sha256" not in meta and meta["kind"] == "policy" and meta["format_version"] == 1
         state, _, _ = ckpt.load(path)
         assert "actor" in state
-    assert load_policy("qsm-a").act_one((0, -4, 0, 0, 0, 4, np.pi / 2), [[1, 0, 0, 0]])
+    v = np.array(load_policy("qsm-a").act_one((0, -4, 0, 0, 0, 4, np.pi / 2), [[1, 0, 0, 0]]))
+    assert v.shape == (2,) and np.isfinite(v).all() and v[1] > 0  # heads up the y axis, toward its goal
+    assert "sha256" in ckpt.read_meta(PRETRAINED_DIR / SHIPPED["qsm-a-unicycle"])  # written with its manifest
 
 
 def _interrupted_save(tmp_path, monkeypatch, renames: int):
