@@ -79,8 +79,8 @@ def test_the_shipped_format1_sidecars_migrate():
     import json
 
     from colson.pretrained import PRETRAINED_DIR, SHIPPED
-    for name, file in SHIPPED.items():
-        meta = json.loads((PRETRAINED_DIR / file).with_suffix(".json").read_text())
+    for name in ("qsm-a", "qsm"):  # written before the split; qsm-a-unicycle after it
+        meta = json.loads((PRETRAINED_DIR / SHIPPED[name]).with_suffix(".json").read_text())
         assert meta["format_version"] == 1 and "qsm" in meta["config"]
         cfg = from_dict(meta["config"], TrainConfig)
         assert cfg.algo == name and cfg.learner.batch_size == meta["config"]["qsm"]["batch_size"]
