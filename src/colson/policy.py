@@ -1,6 +1,6 @@
 """Trained policies: load a checkpoint, act on observations, diffusion policies optionally with guidance.
 
-`load_policy("qsm-a")` / `load_policy("qsm")` load the shipped policies from `src/colson/pretrained/`;
+`load_policy("qsm-a")` (or "qsm", "qsm-a-unicycle") loads a shipped policy from `src/colson/pretrained/`;
 any other argument is a path to a `.safetensors` checkpoint (an actor file such as a run's best.safetensors, or
 a full training checkpoint such as last.safetensors). The family of the learner that trained it
 (`colson.algos.REGISTRY`) decides the class: `DiffusionPolicy` ("diffusion": qsm, qsm-a, dipo), `BestOfNPolicy`
@@ -346,7 +346,7 @@ def available_policies() -> list[str]:
 
 
 def load_policy(name_or_path: str | Path, seed: int = 0) -> DiffusionPolicy | GaussianPolicy:
-    """Load a shipped policy by name (qsm-a, qsm) or any checkpoint by path.
+    """Load a shipped policy by name (qsm-a, qsm, qsm-a-unicycle: `SHIPPED`) or any checkpoint by path.
 
     Raises:
         FileNotFoundError: an unknown name or a missing file, listing the names that are available.
