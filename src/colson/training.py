@@ -7,8 +7,9 @@
 
 The learner (`make_learner`: the class that `colson.algos.REGISTRY[cfg.algo]` names, e.g. `colson.algos.qsm.QSM`
 or `colson.algos.dipo.DIPO`) supplies the loop interface (`colson.algos.common.LearnerBase`): act,
-train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its state. An OFFLINE learner (BC) plays the online episodes without storing them: it learns from the pre-fill
-only, and its episodes are its learning curve.
+train_step(replay, rng), set_progress(episodes), its extra replay columns, the warm-start steps and its state.
+An OFFLINE learner (BC) plays the online episodes without storing them: it learns from the pre-fill only, and its
+episodes are its learning curve.
 
 s' of an ended row is taken from info["final_obs"] (the env resets ended rows within the same step); m = 0 on
 success and collision, timeouts bootstrap (unless `bootstrap_timeouts` is off: then they are stored as terminal).

@@ -455,7 +455,8 @@ def test_guidance_terms_read_as_colson_reads_them(text, want):
 
 @pytest.mark.parametrize("text, message", [
     ("walls", "unknown term 'walls'"), ("wall:x", "guidance weight must be a number"),
-    ("wall:-1", "finite number >= 0"), ("wall:inf", "finite number >= 0"), ("wall wall:2", "each NAME once"), (3.0, "got 3.0")])
+    ("wall:-1", "finite number >= 0"), ("wall:inf", "finite number >= 0"), ("wall wall:2", "each NAME once"),
+    (3.0, "got 3.0")])
 def test_bad_guidance_terms_are_refused_naming_the_allowed_ones(text, message):
     with pytest.raises(ValueError, match=r"^guidance must be NAME\[:WEIGHT\] terms separated by spaces, NAME one of "
                                          r"wall, companion and WEIGHT a finite number >= 0") as info:

@@ -64,7 +64,8 @@ REGISTRY: dict[str, LearnerSpec] = {
     "awr": _spec("awr", "AWR", "gaussian", updates_per_episode=4.0),
     # BC learns from the pre-fill only, so its online episodes only pace updates and validations: 30,000
     # minibatches of 128 are about 50 passes over the 2000 demonstration episodes (CrowdNav's 50 IL epochs).
-    "bc": _spec("bc", "BC", "gaussian", critic=False, num_episodes=5000, updates_per_episode=6.0, val_every_episodes=500),
+    "bc": _spec("bc", "BC", "gaussian", critic=False, num_episodes=5000, updates_per_episode=6.0,
+                val_every_episodes=500),
     "qvpo": _spec("qvpo", "QVPO", "best-of-n"),
     "qvwr": _spec("qvwr", "QVWR", "gaussian"),
     "cawr": _spec("cawr", "CAWR", "gaussian"),

@@ -6,8 +6,8 @@ state of its own. `Crowd.step` composes the kernels in CrowdNav's order: pedestr
 at the start of the step, then reward and outcome (timeout, collision, success, discomfort), then integration.
 It advances the state it is given in place rather than returning a new one: fresh arrays for the seven it changes
 would add about 6 us to a 20-30 us step at B = 1 (nothing at large B), and the batched envs and evaluation never
-look back. Callers that need the old state keep `state.copy()`. Autoreset is not done here: `BatchedCrowdEnv` resets ended environments in the same step (see
-env.py), evaluation instead retires them.
+look back. Callers that need the old state keep `state.copy()`. Autoreset is not done here: `BatchedCrowdEnv`
+resets ended environments in the same step (see env.py), evaluation instead retires them.
 """
 
 from __future__ import annotations
