@@ -362,7 +362,7 @@ class TrainConfig:
         """`base: qsm-a` in a config file: the shipped preset of that learner."""
         try:
             return to_dict(preset(name))
-        except ValueError as e:
+        except ValueError:
             raise ConfigError(f"{where}: a file next to it (.yaml) or a preset, one of {', '.join(ALGOS)}; "
                               f"got {name!r}") from None
 
