@@ -181,7 +181,7 @@ def test_a_unicycle_policy_commands_forward_speed_and_turn_rate(ctx, tiny_unicyc
     ("v_pref", -1.0, "v_pref must be a finite number > 0; got -1.0"),
     ("v_pref", True, "v_pref must be a finite number > 0; got True"),
     ("guidance", "wal:3", "guidance must be NAME[:WEIGHT] terms separated by spaces, NAME one of wall, companion"),
-    ("guidance", "wall:-1", "guidance weight must be a finite number >= 0; got 'wall:-1'"),
+    ("guidance", "wall:-1", "guidance weight must be a finite number >= 0; got '-1' for 'wall'"),
     ("guidance", "wall:1 wall:2", "each NAME once; got 'wall' 2 times"),
     ("guidance", "wall", "policy"),  # the tiny policy carries no tuned weight
     ("guided_sampler", "jit", "guided_sampler must be one of compiled, torch; got 'jit'"),
