@@ -427,7 +427,7 @@ def load_train_config(algo: str | None, config_path: str | Path | None = None, o
     file's. `overrides`: KEY=VALUE strings (`parse_overrides`) on top, validated as the file is."""
     extra = parse_overrides(overrides)
     if config_path is None:
-        return from_yaml(to_yaml(preset(algo)), TrainConfig, overrides=extra) if extra else preset(algo)
+        return from_dict(merge(to_dict(preset(algo)), extra), TrainConfig) if extra else preset(algo)
     cfg = from_yaml(Path(config_path), TrainConfig, overrides=extra)
     if algo is not None and cfg.algo != algo:
         raise ConfigError(f"config {config_path} is for algo {cfg.algo!r}, not {algo!r}")
