@@ -212,13 +212,10 @@ def trained_kinematics(policy: str) -> str:
     without loading the weights); holonomic for the rollout policies (orca) and anything without a sidecar, whose
     loading then says what is wrong."""
     from colson import checkpoint as ckpt
-    from colson.pretrained import PRETRAINED_DIR, SHIPPED
 
-    path = PRETRAINED_DIR / SHIPPED[policy] if policy in SHIPPED else Path(policy)
-    if path.suffix != ".safetensors":
-        return "holonomic"
+    path = _policy_file(policy)
     try:
-        sim = ckpt.read_meta(path).get("config", {}).get("sim", {})
+        sim = ckpt.read_meta(path).get("config", {}).get("sim", {}) if path is not None else {}
     except (ckpt.CheckpointError, OSError):
         return "holonomic"
     kinematics = sim.get("kinematics", "holonomic") if isinstance(sim, dict) else "holonomic"
