@@ -218,6 +218,25 @@ def test_without_timeout_bootstrap_time_limit_ends_are_stored_as_terminal(refere
         dataclasses.replace(TINY, bootstrap_timeouts="no")
 
 
+def test_random_episodes_follow_the_prefill_and_span_the_action_box(reference_run, tmp_path):
+    cfg = dataclasses.replace(TINY, num_episodes=8, random_episodes=6, val_every_episodes=0)
+    training.train(cfg, tmp_path / "run", progress=False)
+    ref = np.load(reference_run[0] / "last.replay.npz")
+    got = np.load(tmp_path / "run" / "last.replay.npz")
+    a, a_ref = got["col.action"], ref["col.action"]
+    k = int(np.argmax(np.any(a[:len(a_ref)] != a_ref[:len(a)], axis=1)))  # first row that differs
+    assert k > 0 and k % TINY.num_envs == 0  # the pre-fill is the same, up to a whole env step
+    uniform = a[k:k + 10 * TINY.num_envs]  # 10 steps: within the 6 random episodes of up to 24 steps
+    assert np.abs(uniform).max() <= 1.0 and abs(np.abs(uniform).mean() - 0.5) < 0.1  # |U(-1, 1)|: mean 1/2
+    assert np.all(np.abs(np.mean(uniform < 0, axis=0) - 0.5) < 0.2)  # each axis: half of them negative
+    with pytest.raises(ValueError, match="random_episodes must be an integer >= 0"):
+        dataclasses.replace(TINY, random_episodes=-1)
+    bc = TrainConfig(algo="bc", num_episodes=8, prefill_episodes=8, num_envs=4, random_episodes=2,
+                     val_every_episodes=0, learner=TINY.learner)
+    with pytest.raises(ValueError, match="random_episodes must be 0 for algo bc"):
+        training.train(bc, tmp_path / "bc", progress=False)
+
+
 def test_a_checkpoint_without_tuned_weights_needs_a_weight_on_each_term(reference_run, tmp_path):
     best = reference_run[1]
     assert api.guidance_weights(str(best)) == {}

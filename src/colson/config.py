@@ -297,6 +297,10 @@ class TrainConfig:
     """Online training episodes (paper: 100,000), counted after the pre-fill."""
     prefill_episodes: int = 2000
     """ORCA-robot episodes stored in the replay buffer before training (paper: 2000)."""
+    random_episodes: int = 0
+    """Episodes of uniformly random actions (over the action box) stored after the warm starts, before the
+    online loop: action contrast the ORCA demonstrations lack (the QVPO and DIPO codes start with 10,000 random
+    steps). Not counted in num_episodes; 0 = none."""
     critic_warm_start_updates: int = 0
     """Critic regression steps onto the pre-fill's Monte Carlo returns before RL (CrowdNav's imitation phase),
     followed by as many score-network steps on the warm critics; 0 = none, the paper's Algorithm 1 as printed."""
@@ -337,7 +341,8 @@ class TrainConfig:
         for name, cls in (("sim", SimParams), ("learner", LearnerConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name} must be a {cls.__name__}; got {type(getattr(self, name)).__name__}")
-        for name in ("num_episodes", "prefill_episodes", "val_every_episodes", "critic_warm_start_updates"):
+        for name in ("num_episodes", "prefill_episodes", "random_episodes", "val_every_episodes",
+                     "critic_warm_start_updates"):
             _check_int(self, name, 0)
         for name in ("num_envs", "replay_capacity", "torch_threads", "checkpoint_every_episodes", "val_episodes",
                      "log_every_episodes", "success_window"):

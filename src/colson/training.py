@@ -1,6 +1,7 @@
 """The collect-then-update training loop (COLSON Algorithm 1 over a batched environment).
 
     pre-fill: run the ORCA robot until `prefill_episodes` episodes have finished, storing every transition
+              -> warm starts -> `random_episodes` episodes of uniform random actions, stored (default none)
     loop:     act on all B envs with the diffusion policy (+ exploration noise) -> env.step -> store transitions
               -> for every finished episode, `updates_per_episode` learner steps on uniform minibatches
               -> alpha <- alpha(episodes) -> log / validate / checkpoint at their episode intervals
@@ -343,6 +344,27 @@ def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
     return obs
 
 
+def _explore_uniform(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
+                     episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
+    """Store episodes of actions drawn uniformly over the box [-1, 1]^2 until `random_episodes` have finished.
+    Their generator is their own ([seed, 29]), so a run without them draws the same minibatches as before."""
+    rng = np.random.default_rng([cfg.seed, 29])
+    done = 0
+    while done < cfg.random_episodes:
+        action = rng.uniform(-1.0, 1.0, (cfg.num_envs, 2)).astype(np.float32)
+        obs2, r, term, trunc, info = env.step(action_to_command(action, cfg.sim))
+        pin_torch_threads(cfg.torch_threads)
+        _store(replay, obs, action, r, info["final_obs"], _terminal(cfg, term, trunc), trunc, episode_ids,
+               info["episode_steps"], algo.replay_rows(action))
+        ended = term | trunc
+        k = int(ended.sum())
+        done += k
+        episode_ids[ended] = loop.next_episode_id + np.arange(k)
+        loop.next_episode_id += k
+        obs = obs2
+    return obs
+
+
 def _warm_start_critic(algo: LearnerBase, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
     """Regress the critics onto the pre-filled demonstrations' discounted returns, then as many actor steps
     (QSM: the score network fitted to the warm critics, Eq. 6 at the starting alpha; the baselines: behaviour
@@ -419,6 +441,9 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: st
 
     spec = ObsSpec.from_sim(cfg.sim)
     algo = make_learner(cfg, spec, device)
+    if algo.OFFLINE and cfg.random_episodes:
+        raise ValueError(f"random_episodes must be 0 for algo {cfg.algo}: it learns from the pre-fill only and "
+                         f"stores no online episode; got {cfg.random_episodes}")
     rng = np.random.default_rng([cfg.seed, 17])
     env = BatchedCrowdEnv(cfg.sim, cfg.num_envs, seed=cfg.seed, split="train")
     replay = ReplayBuffer(cfg.replay_capacity, transition_columns(cfg.sim.num_humans, spec, algo.replay_columns))
@@ -446,6 +471,7 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: st
         loop.next_episode_id = cfg.num_envs
         obs = _prefill(env, obs, replay, cfg, episode_ids, loop, algo)
         _warm_start_critic(algo, replay, cfg, rng)
+        obs = _explore_uniform(env, obs, replay, cfg, episode_ids, loop, algo)
     for name in ("progress.csv", "val.csv"):  # rows after the checkpoint (all rows when starting over)
         _trim_csv(out / name, loop.episodes)
     algo.set_progress(loop.episodes)

@@ -30,7 +30,7 @@ from torch import nn
 
 from colson.nets import mish_mlp
 from colson.nets.gnn import CrowdGNN
-from colson.nets.mish_mlp import mish
+from colson.nets.mish_mlp import copy_into, mish
 
 ACT_NONE, ACT_RELU, ACT_MISH, ACT_TANH = 0, 1, 2, 3
 """Activation codes of a packed layer."""
@@ -65,11 +65,11 @@ def _dense(x, n_in, w, bias, kind, out):
 @nb.njit(cache=True, inline="always")
 def _mlp_into(x, n_in, weights, biases, kinds, a, b):
     """The layer stack on x[:n_in]; the result is in a[:n] (a, b: scratch of the widest layer). Returns n."""
-    a[:n_in] = x[:n_in]
+    copy_into(a, x, n_in)
     n = n_in
     for layer in range(len(weights)):
         n = _dense(a, n, weights[layer], biases[layer], kinds[layer], b)
-        a[:n] = b[:n]
+        copy_into(a, b, n)
     return n
 
 
@@ -165,12 +165,12 @@ def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, 
     b = np.empty(width, np.float32)
     x = np.empty((1 + n, e), np.float32)  # node embeddings, robot first, real pedestrians in slot order
     _mlp_into(robot, robot.shape[0], rw, rb, rk, a, b)
-    x[0] = a[:e]
+    copy_into(x[0], a, e)
     k = 1
     for i in range(mask.shape[0]):
         if mask[i]:
             _mlp_into(humans[i], humans.shape[1], hw, hb, hk, a, b)
-            x[k] = a[:e]
+            copy_into(x[k], a, e)
             k += 1
     m = 1 + n
     u = _matmul(x, w_a, m)  # X W_a
@@ -199,7 +199,7 @@ def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, 
             for q in range(e):
                 nh[i, q] = max(nh[i, q], np.float32(0.0)) + h[i, q]
         h = nh
-    out[:] = h[0]
+    copy_into(out, h[0], e)
 
 
 def _compile_encode(inlined: str):
@@ -235,7 +235,7 @@ def _compile_mlp(inlined: str):
             a = np.empty(width, np.float32)
             b = np.empty(width, np.float32)
             n = _mlp_into(x[r], x.shape[1], weights, biases, kinds, a, b)
-            out[r] = a[:n]
+            copy_into(out[r], a, n)
         return out
 
     return mlp

@@ -61,6 +61,14 @@ def mish_grad(v, e):
 
 
 @nb.njit(cache=True, inline="always")
+def copy_into(dst, src, n):
+    """dst[:n] = src[:n] as a loop: numba compiles an array-to-slice assignment together with a formatted
+    shape-mismatch message, about 15 s of the first run's compile (`benchmarks/cold_start.py`)."""
+    for i in range(n):
+        dst[i] = src[i]
+
+
+@nb.njit(cache=True, inline="always")
 def scratch(w_x, weights):
     """One row's buffers (pre, ex, sizes, h, acc, d, d_in) for `forward` and `vjp`, sized by the widest layer."""
     width = w_x.shape[1]
@@ -77,7 +85,7 @@ def _dense_mish(x, n_in, w, bias, h, acc, pre, ex, layer, keep):
     """h[:n_out] = mish(bias + x[:n_in] W), W input-major (each row streams through the cache once); returns
     n_out. x may be h itself: every input is read before the first output is written."""
     n_out = w.shape[1]
-    acc[:n_out] = bias
+    copy_into(acc, bias, n_out)
     for i in range(n_in):
         xi = x[i]
         for o in range(n_out):
