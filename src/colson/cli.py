@@ -330,31 +330,55 @@ def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress,
 @main.command("grid")
 @click.argument("spec_path", type=click.Path(exists=True, dir_okay=False))
 @click.option("--out", type=click.Path(file_okay=False), default=None,
-              help="Results folder, one JSON per cell [results/SPEC_STEM].")
+              help="Results folder, one JSON per cell [results/SPEC_STEM; an experiment's: beside its spec].")
 @click.option("--local", is_flag=True, help="Run the cells one after another in this process, without Ray.")
 @click.option("--num-cpus", type=click.IntRange(min=1), default=None, help="CPUs of the local Ray instance [all].")
 @click.option("--address", default=None, help="Ray cluster to join (auto or HOST:PORT) instead of a local one.")
 @click.option("--dry-run", is_flag=True, help="List the cells and whether each is done; run nothing.")
 def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
-    """Run a grid of evaluations or trainings from a YAML/JSON spec; finished cells are skipped on a rerun."""
-    from colson import grid
+    """Run a grid of evaluations or trainings from a YAML/JSON spec, or an experiment (a spec with `stages`,
+    colson.experiments); finished cells are skipped on a rerun."""
+    import yaml
 
-    out = Path(out) if out else Path("results") / Path(spec_path).stem
+    from colson import experiments, grid
+
     if local and address:
         raise click.UsageError("--local runs without Ray; leave out --address")
     try:
         from colson import api
 
-        g = grid.load_grid(spec_path)
-        if not dry_run:
-            api.check_output_path(out, "--out", folder=True)
+        staged = experiments.is_experiment(yaml.safe_load(Path(spec_path).read_text()))
+        if staged:
+            out = Path(out) if out else experiments.default_out(spec_path)
+            stages = experiments.load_experiment(spec_path)
+        else:
+            out = Path(out) if out else Path("results") / Path(spec_path).stem
+            g = grid.load_grid(spec_path)
         if dry_run:
+            if staged:
+                for line in experiments.dry_run(stages, out):
+                    click.echo(line)
+                return
             for cell in g.cells:
                 done = "done" if grid.result_path(cell, out).is_file() else "todo"
                 click.echo(f"  {done}  {cell.name}  ({cell.command()})")
             click.echo(f"grid: {len(g.cells)} cells -> {out}")
             return
+        api.check_output_path(out, "--out", folder=True)
+        if staged:
+            reports = experiments.run_experiment(stages, out, local=local, num_cpus=num_cpus, address=address,
+                                                 echo=click.echo)
+            failed = False
+            for r in reports:
+                if r.summary is not None:
+                    click.echo(grid.format_summary(r.grid, r.summary))
+                    failed = failed or bool(r.summary.failed)
+            if failed:
+                sys.exit(1)
+            return
         summary = grid.run_grid(g, out, local=local, num_cpus=num_cpus, address=address, echo=click.echo)
+    except yaml.YAMLError as exc:
+        _fail(ValueError(f"{spec_path}: not a YAML/JSON file ({exc})"))
     except USER_ERRORS as exc:
         _fail(exc)
     click.echo(grid.format_summary(g, summary))

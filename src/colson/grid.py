@@ -16,6 +16,8 @@ Eval spec (only `methods` is required; lists may be given as a single value):
     visibility: [visible, invisible]
     humans: [5, 10]                # default: the scenario's crowd (SCENARIO_HUMANS: corridor 3, else 4-5)
     scenarios: [circle_crossing]
+    corridor_widths: [5.0, 6.0]    # hallway scenarios: widths (m), default SimParams.corridor_width
+    corridor_clearances: [0.5, 1]  # with widths: route-to-right-wall clearance (m), setting corridor_offset
     guidance: [[], ["wall:1.0"]]   # each entry is one variant: a list of NAME[:WEIGHT] terms
     guided_sampler: compiled       # or torch (colson eval --guided-sampler); part of a guided cell's name
     guidance_samples: 1            # guided chains per robot (colson eval --guidance-samples)
@@ -60,9 +62,9 @@ from colson.io import atomic_write_json, atomic_write_text
 from colson.sim.state import HUMAN_MODELS, SCENARIO_HUMANS, SCENARIOS, SPLITS, SimParams
 
 MODES = ("eval", "train")
-EVAL_KEYS = ("mode", "methods", "seeds", "human_models", "visibility", "humans", "scenarios", "guidance",
-             "guided_sampler", "guidance_samples", "episodes", "first_case", "split", "eval_seed", "workers",
-             "batch_size", "torch_threads", "cpus_per_cell")
+EVAL_KEYS = ("mode", "methods", "seeds", "human_models", "visibility", "humans", "scenarios", "corridor_widths",
+             "corridor_clearances", "guidance", "guided_sampler", "guidance_samples", "episodes", "first_case", "split",
+             "eval_seed", "workers", "batch_size", "torch_threads", "cpus_per_cell")
 TRAIN_KEYS = ("mode", "methods", "seeds", "config", "train_episodes", "cpus_per_cell")
 METHOD_KEYS = ("method", "policy")
 VISIBILITY = {"visible": True, "invisible": False}
@@ -104,6 +106,10 @@ class Cell:
     """Guided eval cells: compiled or torch (`colson eval --guided-sampler`); None where no sampler is guided."""
     guidance_samples: int | None = None
     """Guided eval cells with best-of-N chains (`colson eval --guidance-samples`); None: one chain."""
+    corridor_width: float | None = None
+    """Hallway width (m) where the spec sets one (`corridor_widths`); None: SimParams' default."""
+    corridor_offset: float | None = None
+    """The robot's route offset from the hallway's centre line (m), from `corridor_clearances`; None: default."""
 
     @property
     def name(self) -> str:
@@ -115,6 +121,9 @@ class Cell:
             del fields["guided_sampler"]  # unguided cells keep the names they had before the field existed
         if self.guidance_samples is None:
             del fields["guidance_samples"]  # so do one-chain cells
+        for name in ("corridor_width", "corridor_offset"):
+            if fields[name] is None:
+                del fields[name]  # and cells in the default hallway
         ident = json.dumps(fields, sort_keys=True, separators=(",", ":"))
         digest = hashlib.sha1(ident.encode()).hexdigest()[:8]
         if self.mode == "train":
@@ -124,6 +133,10 @@ class Cell:
                      f"n{self.humans}"]
             if self.seed is not None:
                 parts.append(f"seed{self.seed}")
+            if self.corridor_width is not None:
+                parts.append(f"w{self.corridor_width:g}")
+            if self.corridor_offset is not None:
+                parts.append(f"o{self.corridor_offset:g}")
             if self.guidance:
                 parts.append("g-" + "+".join(self.guidance))
         return "_".join(_slug(p) for p in parts) + "_" + digest
@@ -145,6 +158,10 @@ class Cell:
                 str(self.first_case), "--split", self.split, "--seed", str(self.eval_seed)]
         if self.seed is not None:
             args += ["--train-seed", str(self.seed)]
+        if self.corridor_width is not None:
+            args += ["--corridor-width", f"{self.corridor_width:g}"]
+        if self.corridor_offset is not None:
+            args += ["--corridor-offset", f"{self.corridor_offset:g}"]
         for term in self.guidance:
             args += ["--guidance", term]
         if self.guided_sampler is not None:
@@ -315,6 +332,7 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
             raise GridError(f"grid key 'visibility' must hold values from visible, invisible (or true, false); "
                             f"got {v!r}")
     humans = [_int("humans", h, allow_none=True) for h in _as_list(spec, "humans", [None])]
+    layouts = _corridor_layouts(spec)
     variants = []
     for g in _as_list(spec, "guidance", [()]):
         terms = tuple(str(t) for t in (g.split() if isinstance(g, str) else g))
@@ -338,8 +356,8 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
     torch_threads = _int("torch_threads", spec.get("torch_threads", 1), low=1)
 
     cells = []
-    for (method, policy), scenario, model, visible, n, guidance, seed in itertools.product(
-            methods, scenarios, models, visibility, humans, variants, seeds):
+    for (method, policy), scenario, model, visible, n, (width, offset), guidance, seed in itertools.product(
+            methods, scenarios, models, visibility, humans, layouts, variants, seeds):
         builtin = policy in api.BUILTIN_POLICIES
         if builtin and (guidance or seed != seeds[0]):
             continue  # deterministic and unguidable: one cell covers every seed
@@ -349,7 +367,8 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
                     episodes=episodes, first_case=first_case, split=split,
                     eval_seed=seed if eval_seed is None else eval_seed,
                     guided_sampler=sampler if guidance else None,
-                    guidance_samples=samples if guidance and samples > 1 else None)
+                    guidance_samples=samples if guidance and samples > 1 else None,
+                    corridor_width=width, corridor_offset=offset)
         try:
             _eval_spec(cell, Grid(cells=()))  # range checks of EvalSpec and SimParams, up front
         except ValueError as exc:
@@ -360,6 +379,26 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
                         "so add the unguided variant [] to 'guidance' or a diffusion policy to 'methods'")
     return Grid(cells=tuple(cells), workers=workers, batch_size=batch_size, torch_threads=torch_threads,
                 cpus_per_cell=cpus or workers)
+
+
+def _corridor_layouts(spec: dict) -> list[tuple[float | None, float | None]]:
+    """(width, route offset) pairs of the hallway axes: each of `corridor_widths` with each of
+    `corridor_clearances`, a clearance c (m between the robot's route and the right-hand wall) giving the route
+    offset width / 2 - robot radius - c, rounded to the millimetre. Absent axes keep SimParams' defaults."""
+    def numbers(key):
+        values = _as_list(spec, key, [None])
+        for v in values:
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0):
+                raise GridError(f"grid key {key!r} needs numbers > 0 (metres); got {v!r}")
+        return values
+
+    widths, clearances = numbers("corridor_widths"), numbers("corridor_clearances")
+    if clearances != [None] and widths == [None]:
+        raise GridError("grid key 'corridor_clearances' needs 'corridor_widths' beside it (the offset depends on "
+                        "the width)")
+    radius = SimParams.robot_radius
+    return [(None if w is None else float(w), None if c is None else round(w / 2 - radius - c, 3))
+            for w, c in itertools.product(widths, clearances)]
 
 
 def load_grid(path: str | os.PathLike) -> Grid:
@@ -377,8 +416,10 @@ def load_grid(path: str | os.PathLike) -> Grid:
 def _eval_spec(cell: Cell, grid: Grid):
     from colson import api
 
+    layout = {k: v for k, v in (("corridor_width", cell.corridor_width), ("corridor_offset", cell.corridor_offset))
+              if v is not None}
     sim = SimParams(scenario=cell.scenario, human_model=cell.human_model, robot_visible=cell.visible,
-                  num_humans=cell.humans)
+                    num_humans=cell.humans, **layout)
     return api.EvalSpec(policy=cell.policy, sim=sim, episodes=cell.episodes, first_case=cell.first_case,
                         split=cell.split, seed=cell.eval_seed, guidance=cell.guidance, workers=grid.workers,
                         batch_size=grid.batch_size, torch_threads=grid.torch_threads, method=cell.method,
