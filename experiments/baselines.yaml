@@ -2,7 +2,8 @@
 # training seeds 1-3 (the shared loop, QSM-A's budget: docs/decisions/018-baselines.md), the best val checkpoint of
 # each run evaluated on the 500 test cases; colson report gives mean +/- std over the seeds. Hours per run on a
 # CPU: run it on a cluster (--address) or one stage at a time.
-#   colson grid experiments/baselines.yaml && colson report experiments/baselines/circle
+#   colson grid experiments/baselines.yaml            (tables and figure in experiments/baselines/report/)
+report: [circle, crowds]
 stages:
   - name: train
     mode: train

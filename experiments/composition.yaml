@@ -2,7 +2,9 @@
 # without guidance, with each term alone at its Tables III-IV weight, with both, and with the companion weight
 # chosen again for the composition on the val split with the wall term on (Table IV's rule); also the best of 4
 # guided chains. The 500 test cases, then again under sampling seeds 0, 1 and 2.
-#   colson grid experiments/composition.yaml --local && colson report experiments/composition/test
+#   colson grid experiments/composition.yaml --local  (the table in experiments/composition/report/; the seeds'
+#   pooled rows: colson report experiments/composition/seeds)
+report: [test, test-best-of-4]
 stages:
   - name: companion-sweep
     methods: [{method: QSM-A, policy: qsm-a}]

@@ -2,7 +2,8 @@
 # from unguided runs only (docs/decisions/002-corridor-layout.md), then the wall and companion weights
 # (docs/decisions/009-guidance-weights.md) and the companion weight of the best of 4 guided chains
 # (docs/decisions/008-best-of-n-guided-chains.md); then the 500 test cases, once.
-#   colson grid experiments/guidance.yaml --local && colson report experiments/guidance/hallway
+#   colson grid experiments/guidance.yaml --local     (tables in experiments/guidance/report/)
+report: [hallway, companion-test, companion-best-of-4-test]
 stages:
   # the widest hallway in which some route clearance leaves the unguided policy at most 10 % val success (the
   # challenge Table III asks for), and at that width the largest such clearance

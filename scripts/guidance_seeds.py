@@ -2,7 +2,7 @@
 
 For each checkpoint this applies the rules the shipped policy went through (docs/DESIGN.md, "Weights"), in the
 shipped scenarios (SimParams' hallway and companion layout, which a benchmark keeps fixed; with --own-layout
-each policy in the hallway that scripts/corridor_layout.sh picks for it on the val cases, as the shipped one's
+each policy in the hallway that experiments/guidance.yaml's layout stages pick for it on the val cases, as the shipped one's
 was picked):
   1. val sweep, --val-episodes cases: wall weights, then companion weights; the companion grid is extended
      while its heaviest weight still keeps val success >= 92%, either grid to lighter weights while its
@@ -24,15 +24,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import re
-import subprocess
 from pathlib import Path
 
 import numpy as np
 
 from colson import api
-from colson.io import atomic_write_json, atomic_write_text
+from colson.io import atomic_write_json
 from colson.sim.state import SimParams
 
 WALL_WEIGHTS = (0, 200, 300, 350, 400, 450, 500, 600, 800, 1000)
@@ -80,17 +77,22 @@ def choose_companion(sweep: dict[float, dict]) -> float | None:
 
 
 def own_layout(policy: str, out: Path, val_episodes: int, workers: int) -> dict[str, float] | None:
-    """The hallway scripts/corridor_layout.sh picks for this policy from its unguided val runs (None: none)."""
-    path = out / "layout.txt"
-    if not path.exists():
-        env = os.environ | {"EPISODES": str(val_episodes), "WORKERS": str(workers)}
-        text = subprocess.run(["bash", "scripts/corridor_layout.sh", policy], env=env, check=True,
-                              capture_output=True, text=True).stdout
-        atomic_write_text(path, text)
-    chosen = re.search(r"chosen: --corridor-width (\S+) --corridor-offset (\S+)", path.read_text())
-    if chosen is None:
+    """The hallway that experiments/guidance.yaml's layout stages pick for this policy from its unguided val runs
+    (None: none qualifies)."""
+    from colson import experiments
+    from colson.grid import GridError
+
+    spec = experiments.load_experiment(Path(__file__).resolve().parents[1] / "experiments" / "guidance.yaml")
+    sweep, select = spec.stages[0], spec.stages[1]
+    sweep.spec = {**sweep.spec, "methods": [{"method": "candidate", "policy": policy}], "episodes": val_episodes,
+                  "workers": workers}
+    try:
+        (*_, chosen) = experiments.run_experiment(experiments.Experiment([sweep, select]), out / "layout", local=True)
+    except GridError as exc:
+        print(f"  no layout: {exc}")
         return None
-    width, offset = float(chosen[1]), float(chosen[2])
+    width = chosen.chosen["chosen"]["corridor_width"]
+    offset = round(width / 2 - SimParams.robot_radius - chosen.chosen["chosen"]["corridor_clearance"], 3)
     shipped = (SimParams.corridor_width, SimParams.corridor_offset)
     return {} if (width, offset) == shipped else {"corridor_width": width, "corridor_offset": offset}
 
@@ -172,7 +174,7 @@ def main() -> None:
     ap.add_argument("--companion-samples", type=int, default=1,
                     help="guided chains per robot in the companion rows (the cheapest executed)")
     ap.add_argument("--own-layout", action="store_true",
-                    help="each policy in the hallway scripts/corridor_layout.sh picks for it, not the shipped one")
+                    help="each policy in the hallway experiments/guidance.yaml picks for it, not the shipped one")
     args = ap.parse_args()
     table = []
     for policy in args.policies:

@@ -1,5 +1,7 @@
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 
 def test_the_learner_registry_loads_no_torch():
@@ -27,6 +29,7 @@ LAYERS = (
     ("training",),
     ("api",),
     ("grid",),
+    ("experiments",),
     ("cli", "__main__"),
 )
 """The layers of docs/DESIGN.md, lowest first: a module may import from its own unit and from lower layers only
@@ -71,3 +74,14 @@ def test_imports_point_down_the_layers():
               if src != "__init__" and src != dst and rank[dst] >= rank[src] and
               not (rank[dst] == rank[src] and {src, dst} <= set(LAYERS[rank[src]]))]
     assert not upward, "imports against the layer order:\n" + "\n".join(upward)
+
+
+def test_scripts_are_indexed_diagnostics_that_take_arguments_not_environment_variables():
+    root = Path(__file__).resolve().parents[1] / "scripts"
+    index = (root / "README.md").read_text()
+    for path in sorted(root.iterdir()):
+        if path.name in ("README.md", "__pycache__"):
+            continue
+        assert f"`{path.name}`" in index, f"scripts/README.md does not list {path.name}"
+        text = path.read_text()
+        assert not re.search(r"\$\{[A-Z_]+:-|os\.environ|getenv\(", text), f"{path.name} reads the environment"

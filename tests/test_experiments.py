@@ -31,7 +31,7 @@ def test_selection_takes_the_best_admissible_candidate_and_later_stages_use_it(t
          "rank": ["success_rate", "-nav_time"]},
         {"name": "test", "methods": ["qsm-a"], "scenarios": ["corridor"], "guidance": [[], ["{wall}"]],
          "episodes": 5},
-    ]})
+    ]}).stages
     grid = experiments.expand(stages[0], tmp_path, {})
     assert len(grid.cells) == 6  # 3 weights x 2 pedestrian models: a candidate averages over the models
     table = {("wall:10", "orca"): (0.9, 9.0), ("wall:10", "sf"): (0.3, 9.0),  # mean 0.6: admissible
@@ -62,7 +62,7 @@ def test_a_layout_selection_ranks_on_the_candidates_fields(tmp_path):
          "rank": ["corridor_width", "corridor_clearance"]},
         {"name": "test", "methods": ["qsm-a"], "scenarios": ["corridor"], "episodes": 5,
          "corridor_widths": ["{layout.corridor_width}"], "corridor_clearances": ["{layout.corridor_clearance}"]},
-    ]})
+    ]}).stages
     grid = experiments.expand(stages[0], tmp_path, {})
     assert [(c.corridor_width, c.corridor_offset) for c in grid.cells] == [(5.0, 1.7), (5.0, 1.2), (6.0, 2.2),
                                                                            (6.0, 1.7)]
@@ -90,10 +90,12 @@ def test_a_layout_selection_ranks_on_the_candidates_fields(tmp_path):
     ([_sweep([[]]), _sweep([[]])], "names must be unique"),
     ([{"methods": ["orca"]}], "a mapping with a 'name'"),
     ([], "at least one stage"),
+    ({"report": ["nope"]}, "'report' lists eval stages of this experiment; 'nope' is not one"),
 ])
 def test_bad_experiment_specs_are_refused_with_the_reason(stages, message):
+    spec = {"stages": [_sweep([[]])], **stages} if isinstance(stages, dict) else {"stages": stages}
     with pytest.raises(GridError, match=message):
-        experiments.parse_experiment({"stages": stages})
+        experiments.parse_experiment(spec)
 
 
 def test_an_experiment_runs_its_stages_resumes_and_reuses_its_selection(tmp_path):
@@ -103,7 +105,7 @@ def test_an_experiment_runs_its_stages_resumes_and_reuses_its_selection(tmp_path
         {"name": "widest", "select": "sweep", "by": "layout", "rank": ["corridor_width"]},
         {"name": "test", "methods": ["orca"], "scenarios": ["corridor"], "episodes": 2,
          "corridor_widths": ["{widest.corridor_width}"]},
-    ]}
+    ], "report": ["test"]}
     path = tmp_path / "exp.yaml"
     path.write_text(yaml.safe_dump(spec))
     out = tmp_path / "exp"
@@ -119,6 +121,7 @@ def test_an_experiment_runs_its_stages_resumes_and_reuses_its_selection(tmp_path
     assert record["chosen"]["corridor_width"] == 6.0
     (test_file,) = (out / "test").glob("*.json")
     assert json.loads(test_file.read_text())["config"]["sim"]["corridor_width"] == 6.0
+    assert (out / "report" / "table3_corridor.md").is_file()
     again = runner.invoke(main, ["grid", str(path), "--local"])
     assert again.exit_code == 0, again.output
     assert again.output.count("skipped (result present)") == 2 and "0 run" in again.output

@@ -636,8 +636,8 @@ def verify_results(paths, cases: int = 20, progress=None) -> list[Verification]:
     return out
 
 
-def report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
-    """Tables and figures from a folder of evaluation results (see colson.eval.report)."""
+def report(results_dir: Path | list[Path], out_dir: Path | None = None) -> list[Path]:
+    """Tables and figures from a folder (or folders) of evaluation results (see colson.eval.report)."""
     from colson.eval.report import write_report
 
     return write_report(results_dir, out_dir)

@@ -192,8 +192,9 @@ def run_cmd(out, episodes, device):
 
 
 @main.command("report")
-@click.argument("results_dir", type=click.Path())
-@click.option("--out", type=click.Path(file_okay=False), default=None, help="Output folder [RESULTS_DIR/report].")
+@click.argument("results_dirs", nargs=-1, required=True, type=click.Path())
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Output folder [the first RESULTS_DIR/report].")
 @click.option("--verify", is_flag=True, default=False,
               help="Instead: re-run each result file under RESULTS_DIR (and its subfolders) from its recorded config "
                    "and list every case record that differs; exit 1 if any differs or cannot be checked.")
@@ -204,8 +205,8 @@ def run_cmd(out, episodes, device):
                    "fail the run.")
 @click.option("--match", multiple=True,
               help="With --verify, repeatable: only the result files whose path contains one of these.")
-def report_cmd(results_dir, out, verify, cases, allow_skipped, match):
-    """Tables I-IV (Markdown and LaTeX) and figures from a folder of `colson eval --json` files."""
+def report_cmd(results_dirs, out, verify, cases, allow_skipped, match):
+    """Tables I-IV (Markdown and LaTeX) and figures from folders of `colson eval --json` files, read as one."""
     import time
 
     from colson import api
@@ -213,7 +214,7 @@ def report_cmd(results_dir, out, verify, cases, allow_skipped, match):
     if not verify:
         try:
             api.check_output_path(out, "--out", folder=True)
-            paths = api.report(Path(results_dir), Path(out) if out else None)
+            paths = api.report([Path(d) for d in results_dirs], Path(out) if out else None)
         except USER_ERRORS as exc:
             _fail(exc)
         for p in paths:
@@ -227,9 +228,10 @@ def report_cmd(results_dir, out, verify, cases, allow_skipped, match):
             click.echo(f"    {line}")
 
     try:
-        files = [f for f in api.result_files(Path(results_dir)) if not match or any(m in str(f) for m in match)]
+        files = [f for d in results_dirs for f in api.result_files(Path(d))
+                 if not match or any(m in str(f) for m in match)]
         if not files:
-            raise ValueError(f"--match: no result file under {results_dir} contains {' or '.join(match)}")
+            raise ValueError(f"--match: no result file under {' '.join(results_dirs)} contains {' or '.join(match)}")
         found = api.verify_results(files, cases, progress=show)
     except USER_ERRORS as exc:
         _fail(exc)
@@ -350,13 +352,13 @@ def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
         staged = experiments.is_experiment(yaml.safe_load(Path(spec_path).read_text()))
         if staged:
             out = Path(out) if out else experiments.default_out(spec_path)
-            stages = experiments.load_experiment(spec_path)
+            experiment = experiments.load_experiment(spec_path)
         else:
             out = Path(out) if out else Path("results") / Path(spec_path).stem
             g = grid.load_grid(spec_path)
         if dry_run:
             if staged:
-                for line in experiments.dry_run(stages, out):
+                for line in experiments.dry_run(experiment, out):
                     click.echo(line)
                 return
             for cell in g.cells:
@@ -366,7 +368,7 @@ def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
             return
         api.check_output_path(out, "--out", folder=True)
         if staged:
-            reports = experiments.run_experiment(stages, out, local=local, num_cpus=num_cpus, address=address,
+            reports = experiments.run_experiment(experiment, out, local=local, num_cpus=num_cpus, address=address,
                                                  echo=click.echo)
             failed = False
             for r in reports:

@@ -27,6 +27,9 @@ into the list that holds the placeholder, a policy or a layout field replaces it
 of the chosen candidate: policy, method, guidance, corridor_width, corridor_clearance); "{out}" anywhere in a
 string is the experiment's results folder. A selection is made once: its file is reused on a rerun, so a rerun
 resumes the later stages instead of choosing again (delete the file to choose anew).
+
+`report: [STAGE, ...]` beside `stages` names the eval stages whose results make the experiment's tables and figures:
+once they are all done, `colson report` on those folders, read as one, writes OUT/report/.
 """
 
 from __future__ import annotations
@@ -73,12 +76,19 @@ def is_experiment(spec) -> bool:
     return isinstance(spec, dict) and "stages" in spec
 
 
-def parse_experiment(spec: dict, base_dir: Path | None = None) -> list[Stage]:
-    """Validate the stage list (names, references, selection keys); grid keys are checked when a stage is
-    expanded, once the selections it refers to exist (`expand`)."""
-    unknown = sorted(set(spec) - {"stages"})
+@dataclass
+class Experiment:
+    stages: list[Stage]
+    report: tuple[str, ...] = ()
+    """Eval stages whose folders `colson report` reads into OUT/report/."""
+
+
+def parse_experiment(spec: dict, base_dir: Path | None = None) -> Experiment:
+    """Validate the stage list (names, references, selection keys) and the report's stages; grid keys are
+    checked when a stage is expanded, once the selections it refers to exist (`expand`)."""
+    unknown = sorted(set(spec) - {"stages", "report"})
     if unknown:
-        raise GridError(f"an experiment spec has only 'stages'; got also {', '.join(map(str, unknown))}")
+        raise GridError(f"an experiment spec has the keys stages and report; got also {', '.join(map(str, unknown))}")
     raw = spec["stages"]
     if not isinstance(raw, list) or not raw:
         raise GridError("'stages' must list at least one stage")
@@ -99,10 +109,15 @@ def parse_experiment(spec: dict, base_dir: Path | None = None) -> list[Stage]:
                     raise GridError(f"stage {name!r} refers to {{{ref}}}, which is not an earlier selection stage")
         seen[name] = stage
         stages.append(stage)
-    return stages
+    report = spec.get("report", [])
+    report = [report] if isinstance(report, str) else report
+    for name in report:
+        if name not in seen or seen[name].spec is None or seen[name].spec.get("mode", "eval") != "eval":
+            raise GridError(f"'report' lists eval stages of this experiment; {name!r} is not one")
+    return Experiment(stages, tuple(report))
 
 
-def load_experiment(path: str | os.PathLike) -> list[Stage]:
+def load_experiment(path: str | os.PathLike) -> Experiment:
     """Read an experiment spec (YAML); relative `config` paths are taken from its folder, as `load_grid` does."""
     import yaml
 
@@ -266,10 +281,12 @@ class StageReport:
     chosen: dict | None = None
 
 
-def run_experiment(stages: list[Stage], out: str | os.PathLike, local: bool = False, num_cpus: int | None = None,
-                   address: str | None = None, echo: Callable[[str], None] = print) -> list[StageReport]:
+def run_experiment(experiment: Experiment, out: str | os.PathLike, local: bool = False,
+                   num_cpus: int | None = None, address: str | None = None,
+                   echo: Callable[[str], None] = print) -> list[StageReport]:
     """Run the stages in order, each grid into OUT/<name>/ (finished cells skipped), each selection into
-    OUT/<name>.json (reused when present). Stops at the first stage with a failed cell."""
+    OUT/<name>.json (reused when present), then the report. Stops at the first stage with a failed cell."""
+    stages = experiment.stages
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     chosen: dict[str, dict] = {}
@@ -292,13 +309,19 @@ def run_experiment(stages: list[Stage], out: str | os.PathLike, local: bool = Fa
         summary = run_grid(grid, out / stage.name, local=local, num_cpus=num_cpus, address=address, echo=echo)
         reports.append(StageReport(stage.name, grid=grid, summary=summary))
         if summary.failed:
-            break
+            return reports
+    if experiment.report:
+        from colson.eval.report import write_report
+
+        written = write_report([out / name for name in experiment.report], out / "report")
+        echo(f"report: {len(written)} files -> {out / 'report'}")
     return reports
 
 
-def dry_run(stages: list[Stage], out: str | os.PathLike) -> list[str]:
+def dry_run(experiment: Experiment, out: str | os.PathLike) -> list[str]:
     """Per stage, its cells and whether each is done; a stage after a selection not yet made is listed with the
     selection's first candidate standing in, and says so."""
+    stages = experiment.stages
     out = Path(out)
     lines: list[str] = []
     chosen: dict[str, dict] = {}
@@ -323,8 +346,10 @@ def dry_run(stages: list[Stage], out: str | os.PathLike) -> list[str]:
         for cell in grid.cells:
             done = "done" if result_path(cell, out / stage.name).is_file() else "todo"
             lines.append(f"  {done}  {cell.name}  ({cell.command()})")
+    if experiment.report:
+        lines.append(f"report: stages {', '.join(experiment.report)} -> {out / 'report'}")
     return lines
 
 
-__all__ = ["Selection", "Stage", "StageReport", "is_experiment", "parse_experiment", "load_experiment", "default_out",
+__all__ = ["Experiment", "Selection", "Stage", "StageReport", "is_experiment", "parse_experiment", "load_experiment", "default_out",
            "expand", "select", "run_experiment", "dry_run"]

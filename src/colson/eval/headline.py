@@ -42,8 +42,15 @@ def _shipped(results: list[Result], table: str, condition: str) -> Result | None
     return found[0] if len(found) == 1 else None
 
 
-def headline_markdown(results: list[Result]) -> str:
-    """The table (Markdown), or "" when a row's result is missing or ambiguous."""
+def _where(results: list[Result], dirs) -> str:
+    if not dirs:
+        return "the shipped policy's result files"
+    return ", ".join(f"`{d}`" for d in dirs)
+
+
+def headline_markdown(results: list[Result], dirs=None) -> str:
+    """The table (Markdown), or "" when a row's result is missing or ambiguous; `dirs`, the folders read, are
+    named in its note."""
     lines = ["| Table | condition | success [%] ↑ | collision [%] ↓ | exec. time [s] ↓ | return ↑ | task metric |",
              "|:-:|:--|:-:|:-:|:-:|:-:|:--|"]
     for (table, condition), (success, collision, time, ret, extra) in PAPER_QSM_A.items():
@@ -63,6 +70,6 @@ def headline_markdown(results: list[Result]) -> str:
                      f"{100 * m['collision_rate']:.2f} ({collision:.2f}) | {m['nav_time']:.2f} ({time:.2f}) | "
                      f"{m['avg_return']:.3f} ({ret:.3f}) | {task} |")
     note = ("The shipped QSM-A on the paper's 500 test cases (5 pedestrians in Tables I-II; the paper's QSM-A in "
-            "brackets). Collision counts pedestrians and walls. Rows from `docs/results/qsm-a-*.json`; every table "
-            "with its commands in docs/RESULTS.md.")
+            f"brackets). Collision counts pedestrians and walls. Rows from {_where(results, dirs)}; every table with "
+            "its commands in docs/RESULTS.md.")
     return "\n".join([BEGIN, *lines, "", note, END])

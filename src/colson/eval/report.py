@@ -673,13 +673,14 @@ def plot_training_curves(logs: list[TrainingLog], out_dir: Path) -> list[Path]:
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
-    """Write the paper's tables (Markdown and LaTeX) and figures from a results directory.
+def write_report(results_dir: Path | list[Path], out_dir: Path | None = None) -> list[Path]:
+    """Write the paper's tables (Markdown and LaTeX) and figures from a results directory (or several, read as
+    one: an experiment's stages).
 
     Args:
-        results_dir: directory whose top-level ``*.json`` files are ``colson eval --json`` outputs and
-            whose top-level ``*.csv`` files (if any) are training logs.
-        out_dir: where to write; ``results_dir / "report"`` by default. Created if needed.
+        results_dir: directory (or list of them) whose top-level ``*.json`` files are ``colson eval --json``
+            outputs and whose top-level ``*.csv`` files (if any) are training logs.
+        out_dir: where to write; ``report`` in the (first) results directory by default. Created if needed.
 
     Returns:
         The files written: per table ``<stem>.md`` and ``<stem>.tex``, the figures as PNG and SVG, the
@@ -690,11 +691,14 @@ def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
         ReportError: the directory or one of its files is malformed (the message names the file), two
             runs fill the same table cell with the same seed, or no table or figure can be made.
     """
-    results_dir = Path(results_dir)
-    results = load_results(results_dir)
-    logs = load_training_logs(results_dir)
+    dirs = [Path(d) for d in ([results_dir] if isinstance(results_dir, (str, Path)) else results_dir)]
+    if not dirs:
+        raise ReportError("no results directory given")
+    results = [r for d in dirs for r in load_results(d)]
+    logs = [log for d in dirs for log in load_training_logs(d)]
+    results_dir = dirs[0] if len(dirs) == 1 else ", ".join(map(str, dirs))
     tables = build_tables(results)
-    out_dir = results_dir / "report" if out_dir is None else Path(out_dir)
+    out_dir = dirs[0] / "report" if out_dir is None else Path(out_dir)
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
 
@@ -722,7 +726,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
             sections += [f"![{fig.stem}]({fig.name})", ""]
     from colson.eval.headline import headline_markdown
 
-    headline = headline_markdown(results)
+    headline = headline_markdown(results, dirs)
     if headline:
         path = out_dir / "headline.md"
         atomic_write_text(path, headline + "\n")
