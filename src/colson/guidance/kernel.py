@@ -119,10 +119,10 @@ def _guidance_grad(b, x0a, x0b, kinds, term_w, data, masks, consts, v_prefs, rot
 
 def _compile(inlined: str):
     @nb.njit(cache=True)
-    def run(x, rows, w_x, weights, weights_t, biases, w_out, b_out, s0, s1, sig_g, coef_x0, coef_xk, z, steps,
-            kinds, term_w, data, masks, consts, v_prefs, rotations, headings):
-        """x (B, 2) x_K, updated in place; rows (K, B, H0); weights (H_in, H_out) and weights_t, their
-        transposes; z (K, B, 2) scaled noise in execution order; steps (K,); per term t: kinds[t] (its place in
+    def run(x, rows, w_x, weights, weights_t, biases, widths, w_out, b_out, s0, s1, sig_g, coef_x0, coef_xk, z,
+            steps, kinds, term_w, data, masks, consts, v_prefs, rotations, headings):
+        """x (B, 2) x_K, updated in place; rows (K, B, H0); weights, weights_t, biases and widths the hidden layers
+        (`colson.nets.mish_mlp.MishMLPWeights`); z (K, B, 2) scaled noise in execution order; steps (K,); per term t: kinds[t] (its place in
         COSTS), term_w[t], data (T, B, D), masks (T, B), consts (T, P), v_prefs (T,), rotations (T,) (NaN:
         holonomic), headings (T, B)."""
         inlined  # noqa: B018  (keys the cache on the inlined files' sources, see mish_mlp.sources_digest)
@@ -132,7 +132,7 @@ def _compile(inlined: str):
         for r in range(steps.shape[0]):
             j = steps[r]
             for b in range(x.shape[0]):
-                n = forward(x[b], rows[j, b], w_x, weights, biases, pre, ex, sizes, h, acc, True)
+                n = forward(x[b], rows[j, b], w_x, weights, biases, widths, pre, ex, sizes, h, acc, True)
                 e0 = output(h, n, w_out, 0, b_out[0])
                 e1 = output(h, n, w_out, 1, b_out[1])
                 x0a = (x[b, 0] - s1[j] * e0) / s0[j]  # (S1)
@@ -246,7 +246,7 @@ def guided_chain(eps_fn, schedule, shape, *, noise=None, generator=None, guidanc
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     out = np.full(shape, np.nan, np.float32)
     out[:live] = _run(f32(noise[0, :live]).copy(), f32(eps_fn.bias[:, :live]), net.w_x, net.weights, net.weights_t,
-                      net.biases, net.w_out, net.b_out, f64(abar.sqrt()), f64((1.0 - abar).sqrt()),
+                      net.biases, net.widths, net.w_out, net.b_out, f64(abar.sqrt()), f64((1.0 - abar).sqrt()),
                       f64(schedule.guidance_sigmas), f64(schedule.coef_x0), f64(schedule.coef_xk),
                       f32(scaled[:, :live]), np.ascontiguousarray(steps.numpy()), *terms)
     return torch.from_numpy(out).to(dtype)

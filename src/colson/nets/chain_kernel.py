@@ -29,7 +29,7 @@ machine at one torch thread the kernel is still ahead at B = 16 (benchmarks/trai
 
 def _compile(inlined: str):
     @nb.njit(cache=True, parallel=True)
-    def run(x, rows, w_x, weights, biases, w_out, fast_x, fast_eps, z, steps):
+    def run(x, rows, w_x, weights, biases, widths, w_out, fast_x, fast_eps, z, steps):
         """x (B, A) start, updated in place; rows (K, B, H0); z (K, B, A) in execution order; steps (K,) chain
         j. Each row runs its whole chain on one thread, so neither the batch nor the thread count changes it."""
         inlined  # noqa: B018  (keys the cache on mish_mlp's source, see mish_mlp.sources_digest)
@@ -38,7 +38,7 @@ def _compile(inlined: str):
             pre, ex, sizes, h, acc, _, _ = scratch(w_x, weights)
             for r in range(steps.shape[0]):
                 j = steps[r]
-                n = forward(x[b], rows[j, b], w_x, weights, biases, pre, ex, sizes, h, acc, False)
+                n = forward(x[b], rows[j, b], w_x, weights, biases, widths, pre, ex, sizes, h, acc, False)
                 for i in range(a_dim):
                     # the output bias is in z: fast_eps (h W_out + b_out) = fast_eps h W_out + (fast_eps b_out)
                     v = fast_x[j] * x[b, i] + fast_eps[j] * output(h, n, w_out, i, np.float32(0.0)) + z[r, b, i]
@@ -67,5 +67,5 @@ def run_chain(x: np.ndarray, rows: np.ndarray, net: MishMLPWeights, fast_x: np.n
         (B, A) float32 actions x_0 in [-1, 1].
     """
     f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
-    return _run(f32(x).copy(), f32(rows), net.w_x, net.weights, net.biases, net.w_out, f32(fast_x), f32(fast_eps),
-                f32(z), np.ascontiguousarray(steps, dtype=np.int64))
+    return _run(f32(x).copy(), f32(rows), net.w_x, net.weights, net.biases, net.widths, net.w_out, f32(fast_x),
+                f32(fast_eps), f32(z), np.ascontiguousarray(steps, dtype=np.int64))

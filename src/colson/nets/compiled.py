@@ -48,9 +48,8 @@ def _act(v, kind):
 
 
 @nb.njit(cache=True, inline="always")
-def _dense(x, n_in, w, bias, kind, out):
-    """out[:n_out] = act(bias + x[:n_in] W); returns n_out."""
-    n_out = w.shape[1]
+def _dense(x, n_in, w, bias, n_out, kind, out):
+    """out[:n_out] = act(bias + x[:n_in] W[:n_in, :n_out]); returns n_out."""
     for o in range(n_out):
         out[o] = bias[o]
     for i in range(n_in):
@@ -63,12 +62,12 @@ def _dense(x, n_in, w, bias, kind, out):
 
 
 @nb.njit(cache=True, inline="always")
-def _mlp_into(x, n_in, weights, biases, kinds, a, b):
+def _mlp_into(x, n_in, weights, biases, widths, kinds, a, b):
     """The layer stack on x[:n_in]; the result is in a[:n] (a, b: scratch of the widest layer). Returns n."""
     copy_into(a, x, n_in)
     n = n_in
-    for layer in range(len(weights)):
-        n = _dense(a, n, weights[layer], biases[layer], kinds[layer], b)
+    for layer in range(weights.shape[0]):
+        n = _dense(a, n, weights[layer], biases[layer], widths[layer], kinds[layer], b)
         copy_into(a, b, n)
     return n
 
@@ -76,17 +75,20 @@ def _mlp_into(x, n_in, weights, biases, kinds, a, b):
 class MLPWeights(NamedTuple):
     """A stack of dense layers as the kernels take it: float32, C-contiguous, input-major."""
 
-    weights: nb.typed.List
-    """(F_in, F_out) per layer."""
-    biases: nb.typed.List
-    """(F_out,) per layer (zeros for a layer without bias)."""
+    weights: np.ndarray
+    """(L, I, O) each layer's (F_in, F_out) in the corner of a zero block as wide as the widest (one array type
+    whatever the layers: typed lists cost seconds of compiling per process)."""
+    biases: np.ndarray
+    """(L, O) each layer's (F_out,) bias, zero-padded (zeros for a layer without bias)."""
+    widths: np.ndarray
+    """(L,) int64 each layer's F_out."""
     kinds: np.ndarray
     """(L,) int64 activation code after each layer."""
 
     @property
     def width(self) -> int:
         """The widest input or output, the scratch size."""
-        return max(max(w.shape) for w in self.weights)
+        return max(self.weights.shape[1:])
 
 
 class EncoderWeights(NamedTuple):
@@ -113,7 +115,8 @@ def pack_mlp(layers: list[tuple[nn.Linear, int]]) -> MLPWeights:
         ws.append(_f32(lin.weight.t()))
         bs.append(_f32(lin.bias) if lin.bias is not None else np.zeros(lin.out_features, np.float32))
         kinds.append(kind)
-    return MLPWeights(nb.typed.List(ws), nb.typed.List(bs), np.array(kinds, np.int64))
+    weights, _, biases = mish_mlp.stack_layers(ws, bs)
+    return MLPWeights(weights, biases, np.array([w.shape[1] for w in ws], np.int64), np.array(kinds, np.int64))
 
 
 def sequential_layers(seq: nn.Sequential) -> list[tuple[nn.Linear, int]]:
@@ -154,7 +157,7 @@ def _matmul(a, b, rows):
 
 
 @nb.njit
-def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out):
+def _encode_row(robot, humans, mask, rw, rb, rs, rk, hw, hb, hs, hk, w_a, w_gcn, width, out):
     """One row of the encoder (module docstring) into out (E,)."""
     e = w_a.shape[0]
     n = 0
@@ -164,12 +167,12 @@ def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, 
     a = np.empty(width, np.float32)
     b = np.empty(width, np.float32)
     x = np.empty((1 + n, e), np.float32)  # node embeddings, robot first, real pedestrians in slot order
-    _mlp_into(robot, robot.shape[0], rw, rb, rk, a, b)
+    _mlp_into(robot, robot.shape[0], rw, rb, rs, rk, a, b)
     copy_into(x[0], a, e)
     k = 1
     for i in range(mask.shape[0]):
         if mask[i]:
-            _mlp_into(humans[i], humans.shape[1], hw, hb, hk, a, b)
+            _mlp_into(humans[i], humans.shape[1], hw, hb, hs, hk, a, b)
             copy_into(x[k], a, e)
             k += 1
     m = 1 + n
@@ -205,10 +208,10 @@ def _encode_row(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, 
 def _compile_encode(inlined: str):
     # _encode_row is not cached itself: it is compiled into this kernel's cache, keyed on mish_mlp's source
     @nb.njit(cache=True, parallel=True)
-    def encode(robot, humans, mask, rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out):
+    def encode(robot, humans, mask, rw, rb, rs, rk, hw, hb, hs, hk, w_a, w_gcn, width, out):
         inlined  # noqa: B018  (keys the cache on mish_mlp's source, see mish_mlp.sources_digest)
         for r in nb.prange(robot.shape[0]):
-            _encode_row(robot[r], humans[r], mask[r], rw, rb, rk, hw, hb, hk, w_a, w_gcn, width, out[r])
+            _encode_row(robot[r], humans[r], mask[r], rw, rb, rs, rk, hw, hb, hs, hk, w_a, w_gcn, width, out[r])
         return out
 
     return encode
@@ -229,12 +232,12 @@ def encode_rows(w: EncoderWeights, robot: np.ndarray, humans: np.ndarray, mask: 
 
 def _compile_mlp(inlined: str):
     @nb.njit(cache=True, parallel=True)
-    def mlp(x, weights, biases, kinds, width, out):
+    def mlp(x, weights, biases, widths, kinds, width, out):
         inlined  # noqa: B018  (keys the cache on mish_mlp's source, see mish_mlp.sources_digest)
         for r in nb.prange(x.shape[0]):
             a = np.empty(width, np.float32)
             b = np.empty(width, np.float32)
-            n = _mlp_into(x[r], x.shape[1], weights, biases, kinds, a, b)
+            n = _mlp_into(x[r], x.shape[1], weights, biases, widths, kinds, a, b)
             copy_into(out[r], a, n)
         return out
 
@@ -247,8 +250,8 @@ _mlp = _compile_mlp(mish_mlp.sources_digest(mish_mlp))
 def mlp_rows(w: MLPWeights, x: np.ndarray) -> np.ndarray:
     """(B, F_in) -> (B, F_out) float32, each row on its own."""
     x = np.ascontiguousarray(x, dtype=np.float32)
-    out = np.empty((x.shape[0], w.weights[len(w.weights) - 1].shape[1]), np.float32)
-    return _mlp(x, w.weights, w.biases, w.kinds, max(w.width, x.shape[1]), out)
+    out = np.empty((x.shape[0], int(w.widths[-1])), np.float32)
+    return _mlp(x, w.weights, w.biases, w.widths, w.kinds, max(w.width, x.shape[1]), out)
 
 
 _PACKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()

@@ -71,20 +71,17 @@ def copy_into(dst, src, n):
 @nb.njit(cache=True, inline="always")
 def scratch(w_x, weights):
     """One row's buffers (pre, ex, sizes, h, acc, d, d_in) for `forward` and `vjp`, sized by the widest layer."""
-    width = w_x.shape[1]
-    for w in weights:
-        width = max(width, w.shape[1])
-    layers = len(weights) + 1
+    width = max(w_x.shape[1], weights.shape[2])
+    layers = weights.shape[0] + 1
     return (np.empty((layers, width), np.float32), np.empty((layers, width), np.float64),
             np.empty(layers, np.int64), np.empty(width, np.float32), np.empty(width, np.float32),
             np.empty(width, np.float64), np.empty(width, np.float64))
 
 
 @nb.njit(cache=True, inline="always")
-def _dense_mish(x, n_in, w, bias, h, acc, pre, ex, layer, keep):
-    """h[:n_out] = mish(bias + x[:n_in] W), W input-major (each row streams through the cache once); returns
-    n_out. x may be h itself: every input is read before the first output is written."""
-    n_out = w.shape[1]
+def _dense_mish(x, n_in, w, bias, n_out, h, acc, pre, ex, layer, keep):
+    """h[:n_out] = mish(bias + x[:n_in] W[:n_in, :n_out]), W input-major (each row streams through the cache
+    once); returns n_out. x may be h itself: every input is read before the first output is written."""
     copy_into(acc, bias, n_out)
     for i in range(n_in):
         xi = x[i]
@@ -100,15 +97,15 @@ def _dense_mish(x, n_in, w, bias, h, acc, pre, ex, layer, keep):
 
 
 @nb.njit(cache=True, inline="always")
-def forward(x, bias, w_x, weights, biases, pre, ex, sizes, h, acc, keep):
+def forward(x, bias, w_x, weights, biases, widths, pre, ex, sizes, h, acc, keep):
     """mish(p_L) of one row into h[:n]; returns n. With keep (a constant: inlined, the other branch is compiled
     away), each p_l goes to pre[l] and its exp to ex[l] for `vjp`; the unguided chain, which has no backward
     pass, is about a tenth faster without those stores. x (A,) float32, bias (H0,) float32; w_x and weights
     input-major; the scratch from `scratch`."""
-    n = _dense_mish(x, x.shape[0], w_x, bias, h, acc, pre, ex, 0, keep)
+    n = _dense_mish(x, x.shape[0], w_x, bias, w_x.shape[1], h, acc, pre, ex, 0, keep)
     sizes[0] = n
-    for layer in range(len(weights)):
-        n = _dense_mish(h, n, weights[layer], biases[layer], h, acc, pre, ex, layer + 1, keep)
+    for layer in range(weights.shape[0]):
+        n = _dense_mish(h, n, weights[layer], biases[layer], widths[layer], h, acc, pre, ex, layer + 1, keep)
         sizes[layer + 1] = n
     return n
 
@@ -129,7 +126,7 @@ def vjp(g, w_out, w_x, weights_t, pre, ex, sizes, d, d_in, out):
 
     weights_t[l] is weights[l] transposed, (H_out, H_in): each d_in[i] is summed over o in order, o outermost, so
     that the n_in sums advance side by side along contiguous rows instead of one long dependent chain each."""
-    top = len(weights_t)
+    top = weights_t.shape[0]
     for k in range(sizes[top]):  # d_L
         s = w_out[k, 0] * g[0]
         for i in range(1, g.shape[0]):
@@ -157,12 +154,15 @@ class MishMLPWeights(NamedTuple):
 
     w_x: np.ndarray
     """(A, H0) first-layer action weights."""
-    weights: nb.typed.List
-    """(H_in, H_out) of each hidden layer after the first."""
-    weights_t: nb.typed.List
-    """Their transposes (H_out, H_in), for `vjp`."""
-    biases: nb.typed.List
-    """(H_out,) of each hidden layer after the first."""
+    weights: np.ndarray
+    """(L, H_in, H_out) the hidden layers after the first, each in the corner [:n_in, :n_out] of a zero block as
+    wide as the widest (one array type whatever the layers: typed lists cost seconds of compiling per process)."""
+    weights_t: np.ndarray
+    """(L, H_out, H_in) their transposes, for `vjp`."""
+    biases: np.ndarray
+    """(L, H_out) their biases, zero-padded alike."""
+    widths: np.ndarray
+    """(L,) int64 each hidden layer's n_out."""
     w_out: np.ndarray
     """(H_L, A) output weights."""
     b_out: np.ndarray
@@ -217,6 +217,19 @@ def check_noise_net(net) -> None:
 _PACKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+def stack_layers(weights: list[np.ndarray], biases: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(F_in, F_out) float32 layers and their (F_out,) biases -> zero-padded (L, I, O) weights, (L, O, I)
+    transposes and (L, O) biases, I and O the widest (at least 1, so that no layer gives empty blocks)."""
+    wide_in = max([w.shape[0] for w in weights], default=1)
+    wide_out = max([w.shape[1] for w in weights], default=1)
+    w3 = np.zeros((len(weights), wide_in, wide_out), np.float32)
+    b2 = np.zeros((len(weights), wide_out), np.float32)
+    for k, (w, b) in enumerate(zip(weights, biases)):
+        w3[k, :w.shape[0], :w.shape[1]] = w
+        b2[k, :b.shape[0]] = b
+    return w3, np.ascontiguousarray(w3.transpose(0, 2, 1)), b2
+
+
 def pack(net) -> MishMLPWeights:
     """`net`'s (a `colson.nets.denoiser.NoiseNet`) trunk packed for the kernels, checked (`check_noise_net`) and
     rebuilt only when a submodule or a parameter has changed since (torch bumps a tensor's version at every
@@ -236,23 +249,20 @@ def pack(net) -> MishMLPWeights:
     f32 = lambda t: np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)  # noqa: E731
     layers = list(net.hidden)
 
-    def typed(arrays, kind):
-        return nb.typed.List(arrays) if arrays else nb.typed.List.empty_list(kind)
-
-    packed = MishMLPWeights(w_x=f32(net.in_x.weight.t()),
-                            weights=typed([f32(layer.weight.t()) for layer in layers], nb.float32[:, ::1]),
-                            weights_t=typed([f32(layer.weight) for layer in layers], nb.float32[:, ::1]),
-                            biases=typed([f32(layer.bias) for layer in layers], nb.float32[::1]),
+    weights, weights_t, biases = stack_layers([f32(layer.weight.t()) for layer in layers],
+                                              [f32(layer.bias) for layer in layers])
+    packed = MishMLPWeights(w_x=f32(net.in_x.weight.t()), weights=weights, weights_t=weights_t, biases=biases,
+                            widths=np.array([layer.out_features for layer in layers], np.int64),
                             w_out=f32(net.out.weight.t()), b_out=f32(net.out.bias))
     _PACKED[net] = (key, packed)
     return packed
 
 
 @nb.njit(cache=True, parallel=True)
-def _eps_rows(x, bias, w_x, weights, biases, weights_t, w_out, b_out, g, eps, jtg):
+def _eps_rows(x, bias, w_x, weights, biases, widths, weights_t, w_out, b_out, g, eps, jtg):
     for b in nb.prange(x.shape[0]):
         pre, ex, sizes, h, acc, d, d_in = scratch(w_x, weights)
-        n = forward(x[b], bias[b], w_x, weights, biases, pre, ex, sizes, h, acc, True)
+        n = forward(x[b], bias[b], w_x, weights, biases, widths, pre, ex, sizes, h, acc, True)
         for i in range(eps.shape[1]):
             eps[b, i] = output(h, n, w_out, i, b_out[i])
         if g.shape[0]:
@@ -276,7 +286,7 @@ def eps_rows(net: MishMLPWeights, x: np.ndarray, bias: np.ndarray, g: np.ndarray
     rows, dim = x.shape
     grads = np.zeros((0, dim)) if g is None else np.ascontiguousarray(g, dtype=np.float64)
     eps, jtg = _eps_rows(x, np.ascontiguousarray(bias, dtype=np.float32), net.w_x, net.weights, net.biases,
-                         net.weights_t, net.w_out, net.b_out, grads, np.empty((rows, dim), np.float32),
+                         net.widths, net.weights_t, net.w_out, net.b_out, grads, np.empty((rows, dim), np.float32),
                          np.empty((rows if g is not None else 0, dim), np.float64))
     return eps if g is None else (eps, jtg)
 
