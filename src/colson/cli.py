@@ -373,7 +373,7 @@ def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
             failed = False
             for r in reports:
                 if r.summary is not None:
-                    click.echo(grid.format_summary(r.grid, r.summary))
+                    click.echo(grid.format_summary(r.grid, r.summary, hint=False))
                     failed = failed or bool(r.summary.failed)
             if failed:
                 sys.exit(1)

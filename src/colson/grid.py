@@ -583,8 +583,8 @@ def _run_on_ray(todo: list[Cell], grid: Grid, out: Path, num_cpus: int | None, a
             ray.shutdown()
 
 
-def format_summary(grid: Grid, summary: GridSummary) -> str:
-    """One line per cell (status, success rate where known), then the totals and the next command."""
+def format_summary(grid: Grid, summary: GridSummary, hint: bool = True) -> str:
+    """One line per cell (status, success rate where known), then the totals and (with hint) the next command."""
     lines = []
     for cell in grid.cells:
         name = cell.name
@@ -605,7 +605,7 @@ def format_summary(grid: Grid, summary: GridSummary) -> str:
                  f"(result present), {len(summary.failed)} failed -> {summary.out_dir}")
     if summary.failed:
         lines.append(f"tracebacks in {summary.out_dir / 'errors'}; run the grid again to retry the failed cells")
-    if any(c.mode == "eval" for c in grid.cells):
+    if hint and any(c.mode == "eval" for c in grid.cells):
         lines.append(f"tables: colson report {summary.out_dir}")
     return "\n".join(lines)
 

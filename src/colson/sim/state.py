@@ -215,10 +215,10 @@ class SimParams:
     square_width: float = 20.0
     """Side (m) of the square-crossing square (RGL's value)."""
     corridor_width: float = 6.0
-    """Corridor scenario: distance (m) between the inner wall faces (chosen by scripts/corridor_layout.sh)."""
+    """Corridor scenario: distance (m) between the inner wall faces (chosen on val by experiments/guidance.yaml)."""
     corridor_offset: float = 1.5
     """Corridor scenario: how far (m) the robot's route runs right of the centre line (+x, the robot's right as
-    it walks +y): it keeps to the right of the hallway, 1.2 m clear of the wall (scripts/corridor_layout.sh)."""
+    it walks +y): it keeps to the right of the hallway, 1.2 m clear of the wall (experiments/guidance.yaml)."""
     corridor_length: float = 12.0
     """Corridor scenario: length (m) of the walls, centred on the robot's route."""
     robot_radius: float = 0.3
