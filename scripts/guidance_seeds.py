@@ -16,7 +16,7 @@ Each evaluation is written to OUT/seedS/<split>-<scenario>-<weight>.json as it e
 so an interrupted run resumes. Prints one row per checkpoint, the mean and standard deviation over them, and
 which of the targets of Tables III and IV each row misses (the paper's rows, README).
 
-    python scripts/guidance_seeds.py docs/results/candidates/qsm-a-utd6-seed{2,20,21,22,23}/best.safetensors \
+    python scripts/guidance_seeds.py experiments/candidates/qsm-a-utd6-seed{2,20,21,22,23}/best.safetensors \
         --out docs/results/guidance-seeds --workers 2
 """
 
