@@ -321,3 +321,24 @@ def test_result_files_honour_the_umask(tmp_path):
             os.umask(old)
         for name in ("r.json", "r.csv", "r.png"):
             assert (out / name).stat().st_mode & 0o777 == 0o666 & ~mask, (name, oct(mask))
+
+
+def test_train_keeps_the_config_seed_unless_given(tmp_path, monkeypatch):
+    from colson import training
+
+    seen = {}
+
+    def fake_train(cfg, run, **_):
+        seen["seed"], seen["run"] = cfg.seed, Path(run)
+        return Path(run) / "best.safetensors"
+
+    monkeypatch.setattr(training, "train", fake_train)
+    config = tmp_path / "seeded.yaml"
+    config.write_text("base: qsm-a\nseed: 5\n")
+    monkeypatch.chdir(tmp_path)
+    for extra, seed in (([], 5), (["--seed", "7"], 7)):
+        r = CliRunner().invoke(main, ["train", "--config", str(config), "--no-progress", *extra])
+        assert r.exit_code == 0, r.output
+        assert seen["seed"] == seed and seen["run"] == Path("runs") / f"qsm-a-seed{seed}"
+    r = CliRunner().invoke(main, ["train", "--algo", "bc", "--no-progress"])
+    assert r.exit_code == 0 and seen["seed"] == 0  # a preset's seed

@@ -643,11 +643,12 @@ def report(results_dir: Path | list[Path], out_dir: Path | None = None) -> list[
     return write_report(results_dir, out_dir)
 
 
-def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: int | None = None, out=None,
+def train(algo: str | None = None, config_path=None, seed: int | None = None, episodes: int | None = None, out=None,
           resume_dir=None, progress: bool = True, device: str = "cpu", raise_on_signal: bool = False,
           overrides=()) -> Path:
     """Train a learner from a YAML config (algo None: the file's) or its shipped preset, with KEY=VALUE
-    `overrides` on top (`colson.config.parse_overrides`), or resume a run folder (`episodes`: extend it).
+    `overrides` on top (`colson.config.parse_overrides`), or resume a run folder (`episodes`: extend it). `seed`
+    None keeps the config's own (a preset's is 0).
     Returns best.safetensors, or last.safetensors when interrupted (with
     `raise_on_signal`, raises `colson.training.TrainingInterrupted` then instead; device: `resolve_device`)."""
     from colson import config as cfgmod
@@ -663,7 +664,7 @@ def train(algo: str | None = None, config_path=None, seed: int = 0, episodes: in
         algo = DEFAULT_ALGO
     cfg = cfgmod.load_train_config(algo, config_path, overrides)  # algo None: the config file's own
     cfg = cfgmod.with_overrides(cfg, seed=seed, episodes=episodes)  # refused here, before the trainer loads
-    run = check_output_path(out, "out", folder=True) if out else Path("runs") / f"{cfg.algo}-seed{seed}"
+    run = check_output_path(out, "out", folder=True) if out else Path("runs") / f"{cfg.algo}-seed{cfg.seed}"
     from colson import training
 
     return training.train(cfg, run, resume=False, progress=progress, device=device, raise_on_signal=raise_on_signal)

@@ -282,7 +282,7 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
               help="Learner [the --config file's, else qsm-a].")
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False), default=None,
               help="YAML TrainConfig [configs/ALGO.yaml defaults].")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=None, help="Training seed [the config's seed; a preset's is 0].")
 @click.option("--episodes", type=int, default=None,
               help="Training episodes [config]; with --resume, extend the run to this many.")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="Run folder.")
