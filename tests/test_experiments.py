@@ -39,20 +39,20 @@ def test_selection_takes_the_best_admissible_candidate_and_later_stages_use_it(t
              ("wall:100", "orca"): (0.8, 8.0), ("wall:100", "sf"): (0.8, 8.0)}  # mean 0.8, 8.0 s: chosen
     _fake_results(grid, tmp_path / "sweep", lambda c: dict(zip(("success_rate", "nav_time"),
                                                                table[c.guidance[0], c.human_model])))
-    record = experiments.select(stages[1].selection, grid, tmp_path / "sweep")
+    record = experiments.select(stages[1].selection, [(grid, tmp_path / "sweep")])
     assert record["chosen"] == {"guidance": ["wall:100"]}
     assert [c["admissible"] for c in record["candidates"]] == [True, True, True]
     test = experiments.expand(stages[2], tmp_path, {"wall": record})
     assert [c.guidance for c in test.cells] == [(), ("wall:100",)]
 
     tie = experiments.Selection("w", "sweep", "guidance", {}, {}, ("success_rate",))  # 0.8 twice: first listed
-    assert experiments.select(tie, grid, tmp_path / "sweep")["chosen"] == {"guidance": ["wall:30"]}
+    assert experiments.select(tie, [(grid, tmp_path / "sweep")])["chosen"] == {"guidance": ["wall:30"]}
     none = experiments.Selection("w", "sweep", "guidance", {"success_rate": 0.95}, {}, ("success_rate",))
-    with pytest.raises(GridError, match="no candidate of stage 'sweep' meets"):
-        experiments.select(none, grid, tmp_path / "sweep")
+    with pytest.raises(GridError, match="no candidate of stage sweep meets"):
+        experiments.select(none, [(grid, tmp_path / "sweep")])
     unknown = experiments.Selection("w", "sweep", "guidance", {}, {}, ("speed",))
     with pytest.raises(GridError, match="'speed' is neither a metric"):
-        experiments.select(unknown, grid, tmp_path / "sweep")
+        experiments.select(unknown, [(grid, tmp_path / "sweep")])
 
 
 def test_a_layout_selection_ranks_on_the_candidates_fields(tmp_path):
@@ -68,7 +68,7 @@ def test_a_layout_selection_ranks_on_the_candidates_fields(tmp_path):
                                                                            (6.0, 1.7)]
     passes = {(6.0, 2.2): 0.05, (6.0, 1.7): 0.4, (5.0, 1.7): 0.0, (5.0, 1.2): 0.02}  # 6 m, 1 m clear passes
     _fake_results(grid, tmp_path / "sweep", lambda c: {"success_rate": passes[c.corridor_width, c.corridor_offset]})
-    record = experiments.select(stages[1].selection, grid, tmp_path / "sweep")
+    record = experiments.select(stages[1].selection, [(grid, tmp_path / "sweep")])
     assert record["chosen"] == {"corridor_width": 6.0, "corridor_clearance": 0.5}
     (cell,) = experiments.expand(stages[2], tmp_path, {"layout": record}).cells
     assert (cell.corridor_width, cell.corridor_offset) == (6.0, 2.2)
@@ -81,7 +81,7 @@ def test_a_layout_selection_ranks_on_the_candidates_fields(tmp_path):
 @pytest.mark.parametrize("stages, message", [
     ([{"name": "a", "methods": ["orca"], "guidance": [["{b}"]]}], "refers to {b}, which is not an earlier"),
     ([_sweep([[]]), {"name": "s", "select": "nope", "by": "guidance", "rank": ["success_rate"]}],
-     "'select' must name an earlier eval stage"),
+     "'select' must name earlier eval stages"),
     ([_sweep([[]]), {"name": "s", "select": "sweep", "by": "seed", "rank": ["success_rate"]}],
      "'by' must be one of guidance, policy, layout"),
     ([_sweep([[]]), {"name": "s", "select": "sweep", "by": "guidance"}], "'rank' lists the metrics"),
@@ -113,7 +113,7 @@ def test_an_experiment_runs_its_stages_resumes_and_reuses_its_selection(tmp_path
     runner = CliRunner()
     dry = runner.invoke(main, ["grid", str(path), "--dry-run"])
     assert dry.exit_code == 0, dry.output
-    assert "stage widest: selection by layout among stage sweep's cells, not made yet" in dry.output
+    assert "stage widest: selection by layout among the cells of sweep, not made yet" in dry.output
     assert "cells shown with the first candidate of widest" in dry.output
     first = runner.invoke(main, ["grid", str(path), "--local"])
     assert first.exit_code == 0, first.output
@@ -133,3 +133,26 @@ def test_every_shipped_experiment_spec_expands():
     for spec in specs:
         lines = experiments.dry_run(experiments.load_experiment(spec), experiments.default_out(spec))
         assert lines and lines[0].startswith("stage ")
+
+
+def test_the_declared_shipping_rule_trades_half_a_point_of_success_for_return(tmp_path):
+    """experiments/paper-schedule.yaml's `ship` rule on fixed results: seed 0 has the best success, seed 1 is
+    within 0.5 points of it and earns more, seed 2 earns the most but is a point short; the shipped QSM-A is
+    last in success."""
+    spec = experiments.load_experiment(ROOT / "experiments" / "paper-schedule.yaml")
+    stages = {s.name: s for s in spec.stages}
+    per_policy = {"seed0": (0.990, 0.60), "seed1": (0.986, 0.63), "seed2": (0.979, 0.66), "qsm-a": (0.97, 0.59)}
+
+    def metrics(cell):
+        key = next(k for k in per_policy if k in cell.policy)
+        success, ret = per_policy[key]
+        return {"success_rate": success, "avg_return": ret}
+
+    sources = []
+    for name in stages["ship"].selection.sources:
+        grid = experiments.expand(stages[name], tmp_path, {})
+        _fake_results(grid, tmp_path / name, metrics)
+        sources.append((grid, tmp_path / name))
+    record = experiments.select(stages["ship"].selection, sources)
+    assert record["chosen"]["policy"].endswith("qsm-a-seed1/best.safetensors")
+    assert [c["admissible"] for c in record["candidates"]] == [True, True, False, False]

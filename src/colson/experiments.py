@@ -11,17 +11,18 @@ grid (eval or train, the keys of `colson.grid` plus `name`), run into OUT/<name>
         split: val
         episodes: 1000
       - name: wall                           # a selection: writes OUT/wall.json
-        select: sweep                        # the stage whose cells it chooses among
+        select: sweep                        # the stage (or list of stages) whose cells it chooses among
         by: guidance                         # the candidate axis: guidance, policy or layout
         at_least: {success_rate: 0.0}        # constraints on a candidate's mean metrics (also at_most)
+        near_best: {success_rate: 0.005}     # then: within this of the best candidate's value
         rank: [success_rate, -nav_time]      # maximised in turn ("-": minimised); ties keep the listed order
       - name: test
         methods: [qsm-a]
         scenarios: [corridor]
         guidance: [["{wall}"]]               # the chosen guidance terms, spliced into the list
 
-A candidate is the group of the selected stage's cells that share one value of `by` (every other axis, e.g. the
-four Table I-II conditions, averaged over); `rank` may also name the candidate's own fields (corridor_width,
+A candidate is the group of the selected stages' cells that share one value of `by` (every other axis, e.g. the
+four Table I-II conditions, averaged over, each cell counting once); `rank` may also name the candidate's own fields (corridor_width,
 corridor_clearance). Later stages refer to a selection as "{NAME}" (its `by` value: guidance terms are spliced
 into the list that holds the placeholder, a policy or a layout field replaces it) or "{NAME.FIELD}" (one field
 of the chosen candidate: policy, method, guidance, corridor_width, corridor_clearance); "{out}" anywhere in a
@@ -38,13 +39,13 @@ import json
 import os
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from colson.grid import Cell, Grid, GridError, GridSummary, parse_grid, result_path, run_grid
 from colson.io import atomic_write_json
 
-SELECT_KEYS = ("name", "select", "by", "at_least", "at_most", "rank")
+SELECT_KEYS = ("name", "select", "by", "at_least", "at_most", "near_best", "rank")
 SELECT_BY = ("guidance", "policy", "layout")
 _PLACEHOLDER = re.compile(r"^\{([a-z0-9_-]+)(?:\.([a-z_]+))?\}$")
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
@@ -52,14 +53,20 @@ _NAME = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
 
 @dataclass(frozen=True)
 class Selection:
-    """A selection stage: choose one `by` value of stage `source`'s cells."""
+    """A selection stage: choose one `by` value among the cells of the stages `sources`."""
 
     name: str
-    source: str
+    sources: tuple[str, ...]
     by: str
     at_least: dict
     at_most: dict
     rank: tuple[str, ...]
+    near_best: dict = field(default_factory=dict)
+    """metric -> tolerance: after the bounds, only candidates within it of the best value of that metric."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.sources, str):
+            object.__setattr__(self, "sources", (self.sources,))
 
 
 @dataclass
@@ -140,14 +147,15 @@ def _parse_selection(entry: dict, seen: dict[str, Stage]) -> Selection:
     unknown = sorted(set(entry) - set(SELECT_KEYS))
     if unknown:
         raise GridError(f"selection {name!r}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(SELECT_KEYS)}")
-    source = entry["select"]
-    if source not in seen or seen[source].spec is None or seen[source].spec.get("mode", "eval") != "eval":
-        raise GridError(f"selection {name!r}: 'select' must name an earlier eval stage; got {source!r}")
+    sources = entry["select"] if isinstance(entry["select"], list) else [entry["select"]]
+    for source in sources:
+        if source not in seen or seen[source].spec is None or seen[source].spec.get("mode", "eval") != "eval":
+            raise GridError(f"selection {name!r}: 'select' must name earlier eval stages; got {source!r}")
     by = entry.get("by")
     if by not in SELECT_BY:
         raise GridError(f"selection {name!r}: 'by' must be one of {', '.join(SELECT_BY)}; got {by!r}")
     bounds = {}
-    for key in ("at_least", "at_most"):
+    for key in ("at_least", "at_most", "near_best"):
         value = entry.get(key, {})
         if not isinstance(value, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                   for v in value.values()):
@@ -158,7 +166,8 @@ def _parse_selection(entry: dict, seen: dict[str, Stage]) -> Selection:
     if not rank or not all(isinstance(r, str) and r.lstrip("-") for r in rank):
         raise GridError(f"selection {name!r}: 'rank' lists the metrics or fields to maximise in turn ('-NAME' to "
                         f"minimise); got {entry.get('rank')!r}")
-    return Selection(name, source, by, bounds["at_least"], bounds["at_most"], tuple(rank))
+    return Selection(name, tuple(sources), by, bounds["at_least"], bounds["at_most"], tuple(rank),
+                     bounds["near_best"])
 
 
 def _references(value) -> set[str]:
@@ -213,16 +222,18 @@ def _candidate(cell: Cell, by: str) -> dict:
     return {"corridor_width": width, "corridor_clearance": round(width / 2 - SimParams.robot_radius - offset, 3)}
 
 
-def select(selection: Selection, grid: Grid, results_dir: Path) -> dict:
-    """Group the source stage's cells by candidate, average their metrics, keep those within the bounds and
-    take the first by `rank` (ties: the candidate listed first). Returns the record written to NAME.json."""
+def select(selection: Selection, sources: list[tuple[Grid, Path]]) -> dict:
+    """Group the source stages' cells (each stage's grid and results folder) by candidate, average their
+    metrics, keep those within the bounds and near the best, and take the first by `rank` (ties: the candidate
+    listed first). Returns the record written to NAME.json."""
     groups: dict[str, dict] = {}
-    for cell in grid.cells:
-        cand = _candidate(cell, selection.by)
-        key = json.dumps(cand, sort_keys=True)
-        group = groups.setdefault(key, {"candidate": cand, "cells": [], "results": []})
-        group["cells"].append(cell.name)
-        group["results"].append(json.loads(result_path(cell, results_dir).read_text()))
+    for grid, results_dir in sources:
+        for cell in grid.cells:
+            cand = _candidate(cell, selection.by)
+            key = json.dumps(cand, sort_keys=True)
+            group = groups.setdefault(key, {"candidate": cand, "cells": [], "results": []})
+            group["cells"].append(cell.name)
+            group["results"].append(json.loads(result_path(cell, results_dir).read_text()))
     rows = []
     for order, group in enumerate(groups.values()):
         metrics = {}
@@ -240,9 +251,15 @@ def select(selection: Selection, grid: Grid, results_dir: Path) -> dict:
                             f"field of the candidates ({', '.join(row['candidate'])})")
         return row["metrics"][name]
 
-    def admissible(row):
+    def bounded(row):
         return (all(value(row, k) >= v for k, v in selection.at_least.items())
                 and all(value(row, k) <= v for k, v in selection.at_most.items()))
+
+    inside = [r for r in rows if bounded(r)]
+    best = {k: max(value(r, k) for r in inside) for k in selection.near_best} if inside else {}
+
+    def admissible(row):
+        return bounded(row) and all(value(row, k) >= best[k] - tol for k, tol in selection.near_best.items())
 
     def key(row):
         return tuple(-value(row, r) if not r.startswith("-") else value(row, r[1:]) for r in selection.rank) + (
@@ -250,17 +267,18 @@ def select(selection: Selection, grid: Grid, results_dir: Path) -> dict:
 
     kept = sorted((r for r in rows if admissible(r)), key=key)
     if not kept:
-        raise GridError(f"selection {selection.name!r}: no candidate of stage {selection.source!r} meets "
-                        f"at_least {selection.at_least} and at_most {selection.at_most}; widen the sweep")
+        raise GridError(f"selection {selection.name!r}: no candidate of stage {', '.join(selection.sources)} "
+                        f"meets at_least {selection.at_least} and at_most {selection.at_most}; widen the sweep")
     chosen = dict(kept[0]["candidate"])
-    return {"name": selection.name, "source": selection.source, "by": selection.by, "chosen": chosen,
-            "rule": {"at_least": selection.at_least, "at_most": selection.at_most, "rank": list(selection.rank)},
+    return {"name": selection.name, "sources": list(selection.sources), "by": selection.by, "chosen": chosen,
+            "rule": {"at_least": selection.at_least, "at_most": selection.at_most,
+                     "near_best": selection.near_best, "rank": list(selection.rank)},
             "candidates": [{**r["candidate"], **{k: r["metrics"][k] for k in _shown(selection) if k in r["metrics"]},
                             "admissible": admissible(r)} for r in rows]}
 
 
 def _shown(selection: Selection) -> list[str]:
-    names = [r.lstrip("-") for r in selection.rank] + [*selection.at_least, *selection.at_most]
+    names = [r.lstrip("-") for r in selection.rank] + [*selection.at_least, *selection.at_most, *selection.near_best]
     return list(dict.fromkeys([*names, "success_rate", "collision_rate", "nav_time", "avg_return"]))
 
 
@@ -298,7 +316,7 @@ def run_experiment(experiment: Experiment, out: str | os.PathLike, local: bool =
             if path.is_file():
                 record = json.loads(path.read_text())
             else:
-                record = select(stage.selection, grids[stage.selection.source], out / stage.selection.source)
+                record = select(stage.selection, [(grids[s], out / s) for s in stage.selection.sources])
                 atomic_write_json(path, record)
             chosen[stage.name] = record
             echo(f"stage {stage.name}: chose {json.dumps(record['chosen'])} -> {path}")
@@ -333,11 +351,11 @@ def dry_run(experiment: Experiment, out: str | os.PathLike) -> list[str]:
                 chosen[stage.name] = json.loads(path.read_text())
                 lines.append(f"stage {stage.name}: chose {json.dumps(chosen[stage.name]['chosen'])} ({path})")
             else:
-                first = grids[stage.selection.source].cells[0]
+                first = grids[stage.selection.sources[0]].cells[0]
                 chosen[stage.name] = {"by": stage.selection.by, "chosen": _candidate(first, stage.selection.by),
                                       "pending": True}
-                lines.append(f"stage {stage.name}: selection by {stage.selection.by} among stage "
-                             f"{stage.selection.source}'s cells, not made yet (rank {list(stage.selection.rank)})")
+                lines.append(f"stage {stage.name}: selection by {stage.selection.by} among the cells of "
+                             f"{', '.join(stage.selection.sources)}, not made yet (rank {list(stage.selection.rank)})")
             continue
         grid = grids[stage.name] = expand(stage, out, chosen)
         pending = sorted(r for r in _references(stage.spec) if chosen[r].get("pending"))
