@@ -1,9 +1,9 @@
 """Tables III and IV over training seeds: is the guided rows' gap to the paper one policy's or the method's?
 
 For each checkpoint this applies the rules the shipped policy went through (docs/DESIGN.md, "Weights"), in the
-shipped scenarios (SimParams' hallway and companion layout, which a benchmark keeps fixed; with --own-layout
-each policy in the hallway that experiments/guidance.yaml's layout stages pick for it on the val cases, as the shipped one's
-was picked):
+shipped scenarios (SimParams' hallway and companion layout, which a benchmark keeps fixed; with --own-layout each
+policy in the hallway that experiments/guidance.yaml's layout stages pick for it on the val cases, as the shipped
+one's was picked):
   1. val sweep, --val-episodes cases: wall weights, then companion weights; the companion grid is extended
      while its heaviest weight still keeps val success >= 92%, either grid to lighter weights while its
      lightest is the one chosen (the companion's also while none keeps 92%);

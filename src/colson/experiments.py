@@ -22,11 +22,11 @@ grid (eval or train, the keys of `colson.grid` plus `name`), run into OUT/<name>
         guidance: [["{wall}"]]               # the chosen guidance terms, spliced into the list
 
 A candidate is the group of the selected stages' cells that share one value of `by` (every other axis, e.g. the
-four Table I-II conditions, averaged over, each cell counting once); `rank` may also name the candidate's own fields (corridor_width,
-corridor_clearance). Later stages refer to a selection as "{NAME}" (its `by` value: guidance terms are spliced
-into the list that holds the placeholder, a policy or a layout field replaces it) or "{NAME.FIELD}" (one field
-of the chosen candidate: policy, method, guidance, corridor_width, corridor_clearance); "{out}" anywhere in a
-string is the experiment's results folder. A selection is made once: its file is reused on a rerun, so a rerun
+four Table I-II conditions, averaged over, each cell counting once); `rank` may also name the candidate's own
+fields (corridor_width, corridor_clearance). Later stages refer to a selection as "{NAME}" (its `by` value:
+guidance terms are spliced into the list that holds the placeholder, a policy replaces it) or "{NAME.FIELD}" (one
+field of the chosen candidate: policy, method, guidance, corridor_width, corridor_clearance); "{out}" anywhere in
+a string is the experiment's results folder. A selection is made once: its file is reused on a rerun, so a rerun
 resumes the later stages instead of choosing again (delete the file to choose anew).
 
 `report: [STAGE, ...]` beside `stages` names the eval stages whose results make the experiment's tables and figures:
@@ -369,5 +369,5 @@ def dry_run(experiment: Experiment, out: str | os.PathLike) -> list[str]:
     return lines
 
 
-__all__ = ["Experiment", "Selection", "Stage", "StageReport", "is_experiment", "parse_experiment", "load_experiment", "default_out",
-           "expand", "select", "run_experiment", "dry_run"]
+__all__ = ["Experiment", "Selection", "Stage", "StageReport", "is_experiment", "parse_experiment", "load_experiment",
+           "default_out", "expand", "select", "run_experiment", "dry_run"]

@@ -13,7 +13,6 @@ from colson.config import TrainConfig
 from colson.eval.rollouts import TrainedRobot, evaluate, run_episodes
 from colson.guidance.rollout import GuidedDiffusionRobot
 from colson.nets.critic import CriticConfig, TwinCritic
-from colson.nets.denoiser import DiffusionActor
 from colson.nets.gaussian import GaussianActor, GaussianConfig
 from colson.policy import BestOfNPolicy, DiffusionPolicy, GaussianPolicy, load_policy
 from colson.sim.state import SimParams
