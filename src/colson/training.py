@@ -325,33 +325,13 @@ def _terminal(cfg: TrainConfig, terminated: np.ndarray, truncated: np.ndarray) -
     return terminated if cfg.bootstrap_timeouts else terminated | truncated
 
 
-def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
-             episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
-    """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
+def _collect(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig, episode_ids: np.ndarray,
+             loop: LoopState, algo: LearnerBase, episodes: int, act) -> Observation:
+    """Store the transitions of the actions act() gives, (B, 2) in the box, until `episodes` episodes have
+    finished."""
     done = 0
-    while done < cfg.prefill_episodes:
-        action = command_to_action(env.orca_actions(), cfg.sim)
-        obs2, r, term, trunc, info = env.step(action_to_command(action, cfg.sim))
-        pin_torch_threads(cfg.torch_threads)
-        _store(replay, obs, action, r, info["final_obs"], _terminal(cfg, term, trunc), trunc, episode_ids,
-               info["episode_steps"], algo.replay_rows(action))
-        ended = term | trunc
-        done += int(ended.sum())
-        k = int(ended.sum())
-        episode_ids[ended] = loop.next_episode_id + np.arange(k)
-        loop.next_episode_id += k
-        obs = obs2
-    return obs
-
-
-def _explore_uniform(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
-                     episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
-    """Store episodes of actions drawn uniformly over the box [-1, 1]^2 until `random_episodes` have finished.
-    Their generator is their own ([seed, 29]), so a run without them draws the same minibatches as before."""
-    rng = np.random.default_rng([cfg.seed, 29])
-    done = 0
-    while done < cfg.random_episodes:
-        action = rng.uniform(-1.0, 1.0, (cfg.num_envs, 2)).astype(np.float32)
+    while done < episodes:
+        action = act()
         obs2, r, term, trunc, info = env.step(action_to_command(action, cfg.sim))
         pin_torch_threads(cfg.torch_threads)
         _store(replay, obs, action, r, info["final_obs"], _terminal(cfg, term, trunc), trunc, episode_ids,
@@ -363,6 +343,22 @@ def _explore_uniform(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffe
         loop.next_episode_id += k
         obs = obs2
     return obs
+
+
+def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
+             episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
+    """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
+    return _collect(env, obs, replay, cfg, episode_ids, loop, algo, cfg.prefill_episodes,
+                    lambda: command_to_action(env.orca_actions(), cfg.sim))
+
+
+def _explore_uniform(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
+                     episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
+    """Store episodes of actions drawn uniformly over the box [-1, 1]^2 until `random_episodes` have finished.
+    Their generator is their own ([seed, 29]), so a run without them draws the same minibatches as before."""
+    rng = np.random.default_rng([cfg.seed, 29])
+    return _collect(env, obs, replay, cfg, episode_ids, loop, algo, cfg.random_episodes,
+                    lambda: rng.uniform(-1.0, 1.0, (cfg.num_envs, 2)).astype(np.float32))
 
 
 def _warm_start_critic(algo: LearnerBase, replay: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
