@@ -123,8 +123,8 @@ def _compile(inlined: str):
             steps, kinds, term_w, data, masks, consts, v_prefs, rotations, headings):
         """x (B, 2) x_K, updated in place; rows (K, B, H0); weights, weights_t, biases and widths the hidden
         layers (`colson.nets.mish_mlp.MishMLPWeights`); z (K, B, 2) scaled noise in execution order; steps (K,);
-        per term t: kinds[t] (its place in COSTS), term_w[t], data (T, B, D), masks (T, B), consts (T, P), v_prefs (T,), rotations (T,) (NaN:
-        holonomic), headings (T, B)."""
+        per term t: kinds[t] (its place in COSTS), term_w[t], data (T, B, D), masks (T, B), consts (T, P),
+        v_prefs (T,), rotations (T,) (NaN: holonomic), headings (T, B)."""
         inlined  # noqa: B018  (keys the cache on the inlined files' sources, see mish_mlp.sources_digest)
         pre, ex, sizes, h, acc, d, d_in = scratch(w_x, weights)
         g = np.empty(2, np.float64)
