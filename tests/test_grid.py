@@ -294,3 +294,15 @@ def test_an_address_nobody_listens_on_fails_fast_with_what_to_do(tmp_path):
 def test_shipped_grid_specs_load(path):
     g = grid.load_grid(path)
     assert g.cells and len({c.name for c in g.cells}) == len(g.cells)
+
+
+def test_eval_cells_take_each_policys_own_kinematics_unless_the_spec_sets_them():
+    from colson.grid import GridError, _eval_spec, parse_grid
+
+    grid = parse_grid({"methods": ["qsm-a", "qsm-a-unicycle", "orca"], "episodes": 2})
+    assert [(c.policy, c.kinematics, _eval_spec(c, grid).sim.kinematics) for c in grid.cells] == [
+        ("qsm-a", None, "holonomic"), ("qsm-a-unicycle", None, "unicycle"), ("orca", None, "holonomic")]
+    (cell,) = parse_grid({"methods": ["orca"], "kinematics": "unicycle", "episodes": 2}).cells
+    assert _eval_spec(cell, grid).sim.kinematics == "unicycle" and "--kinematics unicycle" in cell.command()
+    with pytest.raises(GridError, match="grid key 'kinematics' must hold values from holonomic, unicycle"):
+        parse_grid({"methods": ["orca"], "kinematics": "car"})

@@ -18,6 +18,7 @@ Eval spec (only `methods` is required; lists may be given as a single value):
     scenarios: [circle_crossing]
     corridor_widths: [5.0, 6.0]    # hallway scenarios: widths (m), default SimParams.corridor_width
     corridor_clearances: [0.5, 1]  # with widths: route-to-right-wall clearance (m), setting corridor_offset
+    kinematics: [unicycle]         # default: each policy's own (its training config's), as colson eval takes it
     guidance: [[], ["wall:1.0"]]   # each entry is one variant: a list of NAME[:WEIGHT] terms
     guided_sampler: compiled       # or torch (colson eval --guided-sampler); part of a guided cell's name
     guidance_samples: 1            # guided chains per robot (colson eval --guidance-samples)
@@ -59,11 +60,11 @@ from pathlib import Path
 
 from colson.guidance import GUIDED_SAMPLERS, parse_guidance
 from colson.io import atomic_write_json, atomic_write_text
-from colson.sim.state import HUMAN_MODELS, SCENARIO_HUMANS, SCENARIOS, SPLITS, SimParams
+from colson.sim.state import HUMAN_MODELS, KINEMATICS, SCENARIO_HUMANS, SCENARIOS, SPLITS, SimParams
 
 MODES = ("eval", "train")
 EVAL_KEYS = ("mode", "methods", "seeds", "human_models", "visibility", "humans", "scenarios", "corridor_widths",
-             "corridor_clearances", "guidance", "guided_sampler", "guidance_samples", "episodes", "first_case", "split",
+             "corridor_clearances", "kinematics", "guidance", "guided_sampler", "guidance_samples", "episodes", "first_case", "split",
              "eval_seed", "workers", "batch_size", "torch_threads", "cpus_per_cell")
 TRAIN_KEYS = ("mode", "methods", "seeds", "config", "train_episodes", "cpus_per_cell")
 METHOD_KEYS = ("method", "policy")
@@ -110,6 +111,8 @@ class Cell:
     """Hallway width (m) where the spec sets one (`corridor_widths`); None: SimParams' default."""
     corridor_offset: float | None = None
     """The robot's route offset from the hallway's centre line (m), from `corridor_clearances`; None: default."""
+    kinematics: str | None = None
+    """holonomic or unicycle where the spec sets it; None: the policy's own (`colson.api.trained_kinematics`)."""
 
     @property
     def name(self) -> str:
@@ -121,9 +124,9 @@ class Cell:
             del fields["guided_sampler"]  # unguided cells keep the names they had before the field existed
         if self.guidance_samples is None:
             del fields["guidance_samples"]  # so do one-chain cells
-        for name in ("corridor_width", "corridor_offset"):
+        for name in ("corridor_width", "corridor_offset", "kinematics"):
             if fields[name] is None:
-                del fields[name]  # and cells in the default hallway
+                del fields[name]  # and cells in the default hallway, or on the policy's own kinematics
         ident = json.dumps(fields, sort_keys=True, separators=(",", ":"))
         digest = hashlib.sha1(ident.encode()).hexdigest()[:8]
         if self.mode == "train":
@@ -137,6 +140,8 @@ class Cell:
                 parts.append(f"w{self.corridor_width:g}")
             if self.corridor_offset is not None:
                 parts.append(f"o{self.corridor_offset:g}")
+            if self.kinematics is not None:
+                parts.append(self.kinematics)
             if self.guidance:
                 parts.append("g-" + "+".join(self.guidance))
         return "_".join(_slug(p) for p in parts) + "_" + digest
@@ -162,6 +167,8 @@ class Cell:
             args += ["--corridor-width", f"{self.corridor_width:g}"]
         if self.corridor_offset is not None:
             args += ["--corridor-offset", f"{self.corridor_offset:g}"]
+        if self.kinematics is not None:
+            args += ["--kinematics", self.kinematics]
         for term in self.guidance:
             args += ["--guidance", term]
         if self.guided_sampler is not None:
@@ -333,6 +340,8 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
                             f"got {v!r}")
     humans = [_int("humans", h, allow_none=True) for h in _as_list(spec, "humans", [None])]
     layouts = _corridor_layouts(spec)
+    kinematics = [k if k is None else _choices("kinematics", [k], KINEMATICS)[0]
+                  for k in _as_list(spec, "kinematics", [None])]
     variants = []
     for g in _as_list(spec, "guidance", [()]):
         terms = tuple(str(t) for t in (g.split() if isinstance(g, str) else g))
@@ -356,8 +365,8 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
     torch_threads = _int("torch_threads", spec.get("torch_threads", 1), low=1)
 
     cells = []
-    for (method, policy), scenario, model, visible, n, (width, offset), guidance, seed in itertools.product(
-            methods, scenarios, models, visibility, humans, layouts, variants, seeds):
+    for (method, policy), scenario, model, visible, n, (width, offset), kin, guidance, seed in itertools.product(
+            methods, scenarios, models, visibility, humans, layouts, kinematics, variants, seeds):
         builtin = policy in api.BUILTIN_POLICIES
         if builtin and (guidance or seed != seeds[0]):
             continue  # deterministic and unguidable: one cell covers every seed
@@ -368,7 +377,7 @@ def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
                     eval_seed=seed if eval_seed is None else eval_seed,
                     guided_sampler=sampler if guidance else None,
                     guidance_samples=samples if guidance and samples > 1 else None,
-                    corridor_width=width, corridor_offset=offset)
+                    corridor_width=width, corridor_offset=offset, kinematics=kin)
         try:
             _eval_spec(cell, Grid(cells=()))  # range checks of EvalSpec and SimParams, up front
         except ValueError as exc:
@@ -418,8 +427,9 @@ def _eval_spec(cell: Cell, grid: Grid):
 
     layout = {k: v for k, v in (("corridor_width", cell.corridor_width), ("corridor_offset", cell.corridor_offset))
               if v is not None}
+    kinematics = cell.kinematics or api.trained_kinematics(cell.policy)  # as colson eval defaults it
     sim = SimParams(scenario=cell.scenario, human_model=cell.human_model, robot_visible=cell.visible,
-                    num_humans=cell.humans, **layout)
+                    num_humans=cell.humans, kinematics=kinematics, **layout)
     return api.EvalSpec(policy=cell.policy, sim=sim, episodes=cell.episodes, first_case=cell.first_case,
                         split=cell.split, seed=cell.eval_seed, guidance=cell.guidance, workers=grid.workers,
                         batch_size=grid.batch_size, torch_threads=grid.torch_threads, method=cell.method,
