@@ -133,10 +133,10 @@ def test_kernels_compile_once():
                 env.reset()
                 for _ in range(5):
                     env.step(env.orca_actions())
-    serial = [kernels.HUMAN_VELOCITIES[use_sf][0] for use_sf in (False, True)]
-    compiled = [*serial, kernels.reward_and_outcome, kernels.transition, kernels.observe, kernels.orca_robot_actions]
+    compiled = [kernels.human_velocities, kernels.reward_and_outcome, kernels.transition, kernels.observe,
+                kernels.orca_robot_actions]
     if numba.get_num_threads() > 1:
-        compiled += [kernels.HUMAN_VELOCITIES[use_sf][1] for use_sf in (False, True)]
+        compiled.append(kernels.human_velocities_parallel)
     for k in compiled:
         # one each: with walls or without, ORCA or social force, from Python or from another kernel
         assert len(k.signatures) == 1, (k, k.signatures)

@@ -116,12 +116,11 @@ class Crowd:
         crowd = crowd_arrays(state)
         new_hvel = np.empty_like(state.human_vel)
         groups = (crowd, self._sim, self._orca, self._sf, self._obstacles, self.segments)
-        serial, parallel = kernels.HUMAN_VELOCITIES[self.sim_consts.use_sf]
         threads = numba.get_num_threads() if B >= PARALLEL_MIN_BATCH else 1  # the call alone costs 1 us
         if threads > 1:
-            parallel(*groups, threads, new_hvel)
+            kernels.human_velocities_parallel(*groups, threads, new_hvel)
         else:  # a parallel region costs more than it saves on a few environments
-            serial(0, B, *groups, new_hvel)
+            kernels.human_velocities(0, B, *groups, new_hvel)
 
         reward = np.empty(B)
         outcome = np.empty(B, np.int8)

@@ -188,98 +188,85 @@ def robot_velocity(actions, theta, holonomic, vel_out, theta_out):
             theta_out[b] = th
 
 
-def _human_velocity_kernels(use_sf: bool):
-    """The pedestrians' kernels for one model, so that a run compiles only the model it plays (about 2 s for
-    social force, 10-20 s for ORCA on a cold cache: `benchmarks/cold_start.py`)."""
+@njit(cache=True)
+def human_velocities(b0, b1, crowd, sim, orca, sf, obstacles, segments, out):
+    """New pedestrian velocities out[b0:b1] (B, N, 2) from the state at the start of the step.
 
-    @njit(cache=True)
-    def human_velocities(b0, b1, crowd, sim, orca, sf, obstacles, segments, out):
-        """New pedestrian velocities out[b0:b1] (B, N, 2) from the state at the start of the step.
+    Agents are the pedestrians in index order, then the robot when it is visible (for ORCA the order only
+    breaks ties; for social force it is the model's summation order). The robot enters with its last velocity.
+    `crowd.human_speed` (B, N) is each pedestrian's ORCA maximum speed (v_pref; the companion target walks
+    slower). Rows b0..b1-1 get their own scratch buffers, so row ranges can run on different threads.
 
-        Agents are the pedestrians in index order, then the robot when it is visible (for ORCA the order only
-        breaks ties; for social force it is the model's summation order). The robot enters with its last
-        velocity. `crowd.human_speed` (B, N) is each pedestrian's ORCA maximum speed (v_pref; the companion
-        target walks slower). Rows b0..b1-1 get their own scratch buffers, so row ranges can run on different
-        threads.
-
-        Args:
-            b0, b1: the rows (environments) to compute.
-            crowd: `CrowdArrays` fields (a plain tuple, as every group below; see the module docstring).
-            sim: `SimConstants` fields.
-            orca: `OrcaConstants` fields.
-            sf: `SocialForceConstants` fields.
-            obstacles: `ObstacleArrays` fields of the walls.
-            segments: (S, 2, 2) float64 wall edges.
-            out: (B, N, 2) float64; padded slots get 0.
-        """
-        crowd, sim, orca = CrowdArrays(*crowd), SimConstants(*sim), OrcaConstants(*orca)
-        sf, obstacles = SocialForceConstants(*sf), ObstacleArrays(*obstacles)
-        human_pos, human_vel = crowd.human_pos, crowd.human_vel
-        human_goal, human_mask = crowd.human_goal, crowd.human_mask
-        N = human_pos.shape[1]
-        pos = np.empty((N + 1, 2))
-        vel = np.empty((N + 1, 2))
-        goal = np.empty((N + 1, 2))
-        rad = np.empty(N + 1)
-        spd = np.empty(N + 1)
-        idx = np.empty(N + 1, np.int64)
-        res = np.empty((N + 1, 2))
-        size = obstacles.point.shape[0] + orca.max_neighbors
-        work = OrcaWork(np.empty((2 * size, 4), np.float32), np.empty(size, np.int64), np.empty(size, np.float32))
-        for b in range(b0, b1):
-            m = np.int64(0)  # not 0: see orca_robot_actions
-            for i in range(N):
-                if human_mask[b, i]:
-                    pos[m, 0], pos[m, 1] = human_pos[b, i, 0], human_pos[b, i, 1]
-                    vel[m, 0], vel[m, 1] = human_vel[b, i, 0], human_vel[b, i, 1]
-                    goal[m, 0], goal[m, 1] = human_goal[b, i, 0], human_goal[b, i, 1]
-                    rad[m] = sim.human_radius + sim.radius_margin
-                    spd[m] = crowd.human_speed[b, i]
-                    idx[m] = i
-                    m += 1
-                else:
-                    out[b, i, 0] = 0.0
-                    out[b, i, 1] = 0.0
-            nh = m
-            if sim.robot_visible:
-                pos[m, 0], pos[m, 1] = crowd.robot_pos[b, 0], crowd.robot_pos[b, 1]
-                vel[m, 0], vel[m, 1] = crowd.robot_vel[b, 0], crowd.robot_vel[b, 1]
-                goal[m, 0], goal[m, 1] = crowd.robot_goal[b, 0], crowd.robot_goal[b, 1]
-                rad[m] = sim.robot_radius + sim.radius_margin
+    Args:
+        b0, b1: the rows (environments) to compute.
+        crowd: `CrowdArrays` fields (a plain tuple, as every group below; see the module docstring).
+        sim: `SimConstants` fields.
+        orca: `OrcaConstants` fields.
+        sf: `SocialForceConstants` fields.
+        obstacles: `ObstacleArrays` fields of the walls.
+        segments: (S, 2, 2) float64 wall edges.
+        out: (B, N, 2) float64; padded slots get 0.
+    """
+    crowd, sim, orca = CrowdArrays(*crowd), SimConstants(*sim), OrcaConstants(*orca)
+    sf, obstacles = SocialForceConstants(*sf), ObstacleArrays(*obstacles)
+    human_pos, human_vel, human_goal, human_mask = crowd.human_pos, crowd.human_vel, crowd.human_goal, crowd.human_mask
+    N = human_pos.shape[1]
+    pos = np.empty((N + 1, 2))
+    vel = np.empty((N + 1, 2))
+    goal = np.empty((N + 1, 2))
+    rad = np.empty(N + 1)
+    spd = np.empty(N + 1)
+    idx = np.empty(N + 1, np.int64)
+    res = np.empty((N + 1, 2))
+    size = obstacles.point.shape[0] + orca.max_neighbors
+    work = OrcaWork(np.empty((2 * size, 4), np.float32), np.empty(size, np.int64), np.empty(size, np.float32))
+    for b in range(b0, b1):
+        m = np.int64(0)  # not 0: see orca_robot_actions
+        for i in range(N):
+            if human_mask[b, i]:
+                pos[m, 0], pos[m, 1] = human_pos[b, i, 0], human_pos[b, i, 1]
+                vel[m, 0], vel[m, 1] = human_vel[b, i, 0], human_vel[b, i, 1]
+                goal[m, 0], goal[m, 1] = human_goal[b, i, 0], human_goal[b, i, 1]
+                rad[m] = sim.human_radius + sim.radius_margin
+                spd[m] = crowd.human_speed[b, i]
+                idx[m] = i
                 m += 1
-            if use_sf:  # a constant of the closure: the other model is not compiled
-                sf_velocities(pos, vel, goal, m, segments, sf, res)
             else:
-                for k in range(nh):
-                    # CrowdNav: preferred velocity toward the goal, capped at unit length (not v_pref)
-                    gx = goal[k, 0] - pos[k, 0]
-                    gy = goal[k, 1] - pos[k, 1]
-                    sp = math.sqrt(gx * gx + gy * gy)
-                    if sp > 1.0:
-                        gx /= sp
-                        gy /= sp
-                    vx, vy = orca_velocity(k, pos, vel, rad, m, gx, gy, spd[k], obstacles, orca, work)
-                    res[k, 0] = vx
-                    res[k, 1] = vy
+                out[b, i, 0] = 0.0
+                out[b, i, 1] = 0.0
+        nh = m
+        if sim.robot_visible:
+            pos[m, 0], pos[m, 1] = crowd.robot_pos[b, 0], crowd.robot_pos[b, 1]
+            vel[m, 0], vel[m, 1] = crowd.robot_vel[b, 0], crowd.robot_vel[b, 1]
+            goal[m, 0], goal[m, 1] = crowd.robot_goal[b, 0], crowd.robot_goal[b, 1]
+            rad[m] = sim.robot_radius + sim.radius_margin
+            m += 1
+        if sim.use_sf:
+            sf_velocities(pos, vel, goal, m, segments, sf, res)
+        else:
             for k in range(nh):
-                out[b, idx[k], 0] = res[k, 0]
-                out[b, idx[k], 1] = res[k, 1]
+                # CrowdNav: preferred velocity toward the goal, capped at unit length (not v_pref)
+                gx = goal[k, 0] - pos[k, 0]
+                gy = goal[k, 1] - pos[k, 1]
+                sp = math.sqrt(gx * gx + gy * gy)
+                if sp > 1.0:
+                    gx /= sp
+                    gy /= sp
+                vx, vy = orca_velocity(k, pos, vel, rad, m, gx, gy, spd[k], obstacles, orca, work)
+                res[k, 0] = vx
+                res[k, 1] = vy
+        for k in range(nh):
+            out[b, idx[k], 0] = res[k, 0]
+            out[b, idx[k], 1] = res[k, 1]
 
-    @njit(cache=True, parallel=True)
-    def human_velocities_parallel(crowd, sim, orca, sf, obstacles, segments, num_chunks, out):
-        """`human_velocities` over all B rows in `num_chunks` contiguous chunks of environments, one per
-        thread."""
-        B = CrowdArrays(*crowd).human_pos.shape[0]
-        chunks = max(1, min(B, num_chunks))
-        for c in numba.prange(chunks):
-            human_velocities(c * B // chunks, (c + 1) * B // chunks, crowd, sim, orca, sf, obstacles, segments,
-                             out)
 
-    return human_velocities, human_velocities_parallel
-
-
-HUMAN_VELOCITIES = {False: _human_velocity_kernels(False), True: _human_velocity_kernels(True)}
-"""use_sf -> (human_velocities, human_velocities_parallel): rows b0..b1 serially, or all rows in chunks."""
+@njit(cache=True, parallel=True)
+def human_velocities_parallel(crowd, sim, orca, sf, obstacles, segments, num_chunks, out):
+    """`human_velocities` over all B rows in `num_chunks` contiguous chunks of environments, one per thread."""
+    B = CrowdArrays(*crowd).human_pos.shape[0]
+    chunks = max(1, min(B, num_chunks))
+    for c in numba.prange(chunks):
+        human_velocities(c * B // chunks, (c + 1) * B // chunks, crowd, sim, orca, sf, obstacles, segments, out)
 
 
 @njit(cache=True)
