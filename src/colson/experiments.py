@@ -323,7 +323,7 @@ def run_experiment(experiment: Experiment, out: str | os.PathLike, local: bool =
             reports.append(StageReport(stage.name, chosen=record))
             continue
         grid = grids[stage.name] = expand(stage, out, chosen)
-        echo(f"stage {stage.name}: {len(grid.cells)} cells -> {out / stage.name}")
+        echo(f"stage {stage.name}: {_cells(grid)} -> {out / stage.name}")
         summary = run_grid(grid, out / stage.name, local=local, num_cpus=num_cpus, address=address, echo=echo)
         reports.append(StageReport(stage.name, grid=grid, summary=summary))
         if summary.failed:
@@ -334,6 +334,10 @@ def run_experiment(experiment: Experiment, out: str | os.PathLike, local: bool =
         written = write_report([out / name for name in experiment.report], out / "report")
         echo(f"report: {len(written)} files -> {out / 'report'}")
     return reports
+
+
+def _cells(grid: Grid) -> str:
+    return f"{len(grid.cells)} cell{'' if len(grid.cells) == 1 else 's'}"
 
 
 def dry_run(experiment: Experiment, out: str | os.PathLike) -> list[str]:
@@ -360,7 +364,7 @@ def dry_run(experiment: Experiment, out: str | os.PathLike) -> list[str]:
         grid = grids[stage.name] = expand(stage, out, chosen)
         pending = sorted(r for r in _references(stage.spec) if chosen[r].get("pending"))
         note = f" (cells shown with the first candidate of {', '.join(pending)})" if pending else ""
-        lines.append(f"stage {stage.name}: {len(grid.cells)} cells -> {out / stage.name}{note}")
+        lines.append(f"stage {stage.name}: {_cells(grid)} -> {out / stage.name}{note}")
         for cell in grid.cells:
             done = "done" if result_path(cell, out / stage.name).is_file() else "todo"
             lines.append(f"  {done}  {cell.name}  ({cell.command()})")
