@@ -16,7 +16,7 @@ def test_the_readme_table_is_the_generated_one():
     readme = (ROOT / "README.md").read_text()
     assert BEGIN in readme and END in readme, "README.md lost the headline table's markers"
     block = readme[readme.index(BEGIN):readme.index(END) + len(END)]
-    generated = headline_markdown(_results(), [Path(d) for d in SOURCES])
+    generated = headline_markdown(_results())
     assert generated, "the committed results lack a row of the headline table"
     assert block == generated, "README.md's headline table differs from the one `colson report` writes"
     assert (ROOT / "experiments/report/headline.md").read_text() == generated + "\n"

@@ -726,7 +726,7 @@ def write_report(results_dir: Path | list[Path], out_dir: Path | None = None) ->
             sections += [f"![{fig.stem}]({fig.name})", ""]
     from colson.eval.headline import headline_markdown
 
-    headline = headline_markdown(results, dirs)
+    headline = headline_markdown(results, dirs, out_dir)
     if headline:
         path = out_dir / "headline.md"
         atomic_write_text(path, headline + "\n")
