@@ -349,13 +349,14 @@ def grid_cmd(spec_path, out, local, num_cpus, address, dry_run):
     try:
         from colson import api
 
-        staged = experiments.is_experiment(yaml.safe_load(Path(spec_path).read_text()))
+        spec = yaml.safe_load(Path(spec_path).read_text())
+        staged = experiments.is_experiment(spec)
         if staged:
             out = Path(out) if out else experiments.default_out(spec_path)
-            experiment = experiments.load_experiment(spec_path)
+            experiment = experiments.parse_experiment(spec, base_dir=Path(spec_path).parent)
         else:
             out = Path(out) if out else Path("results") / Path(spec_path).stem
-            g = grid.load_grid(spec_path)
+            g = grid.parse_grid(spec, base_dir=Path(spec_path).parent)
         if dry_run:
             if staged:
                 for line in experiments.dry_run(experiment, out):

@@ -56,12 +56,6 @@ def _shipped(results: list[Result], table: str, condition: str) -> Result | None
     return found[0] if len(found) == 1 else None
 
 
-def _where(results: list[Result], dirs) -> str:
-    if not dirs:
-        return "the shipped policy's result files"
-    return ", ".join(f"`{d}`" for d in dirs)
-
-
 def headline_markdown(results: list[Result], dirs=SOURCES, out=README_OUT) -> str:
     """The table (Markdown), or "" when a row's result is missing or ambiguous; `dirs`, the folders read, and
     `out`, the report folder, are named in its markers and note."""
@@ -83,7 +77,8 @@ def headline_markdown(results: list[Result], dirs=SOURCES, out=README_OUT) -> st
         lines.append(f"| {table} | {cond} | {100 * m['success_rate']:.2f} ({success:.2f}) | "
                      f"{100 * m['collision_rate']:.2f} ({collision:.2f}) | {m['nav_time']:.2f} ({time:.2f}) | "
                      f"{m['avg_return']:.3f} ({ret:.3f}) | {task} |")
+    where = ", ".join(f"`{d}`" for d in dirs)
     note = ("The shipped QSM-A on the paper's 500 test cases (5 pedestrians in Tables I-II; the paper's QSM-A in "
-            f"brackets). Collision counts pedestrians and walls. Rows from {_where(results, dirs)}; every table with "
-            "its commands in docs/RESULTS.md.")
+            f"brackets). Collision counts pedestrians and walls. Rows from {where}; every table with its commands in "
+            "docs/RESULTS.md.")
     return "\n".join([begin_marker(dirs, out), *lines, "", note, END])
