@@ -64,8 +64,8 @@ from colson.sim.state import HUMAN_MODELS, KINEMATICS, SCENARIO_HUMANS, SCENARIO
 
 MODES = ("eval", "train")
 EVAL_KEYS = ("mode", "methods", "seeds", "human_models", "visibility", "humans", "scenarios", "corridor_widths",
-             "corridor_clearances", "kinematics", "guidance", "guided_sampler", "guidance_samples", "episodes", "first_case", "split",
-             "eval_seed", "workers", "batch_size", "torch_threads", "cpus_per_cell")
+             "corridor_clearances", "kinematics", "guidance", "guided_sampler", "guidance_samples", "episodes",
+             "first_case", "split", "eval_seed", "workers", "batch_size", "torch_threads", "cpus_per_cell")
 TRAIN_KEYS = ("mode", "methods", "seeds", "config", "train_episodes", "cpus_per_cell")
 METHOD_KEYS = ("method", "policy")
 VISIBILITY = {"visible": True, "invisible": False}
