@@ -253,10 +253,10 @@ def replace(obj, **changes):
 # Training configuration
 
 
-def _check_int(obj, name: str, low: int) -> None:
+def _check_int(obj, name: str, low: int, where: str = "") -> None:
     v = getattr(obj, name)
     if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise ValueError(f"{name} must be an integer >= {low}; got {v!r}")
+        raise ValueError(f"{where}{name} must be an integer >= {low}; got {v!r}")
 
 
 def _non_finite_field(obj, prefix: str = "") -> tuple[str, float] | None:
@@ -271,6 +271,28 @@ def _non_finite_field(obj, prefix: str = "") -> tuple[str, float] | None:
             if isinstance(v, float) and not math.isfinite(v):
                 return (f"{prefix}{f.name}" + (f"[{i}]" if isinstance(value, tuple) else ""), v)
     return None
+
+
+@dataclass(frozen=True)
+class TrainingCrowd:
+    """One part of a mixed training batch (`TrainConfig.crowds`): `TrainConfig.sim` with these fields changed,
+    stepped on `envs` of the batch's rows (`colson.sim.env.MixedCrowdEnv`)."""
+
+    envs: int = 1
+    """Rows of the training batch that play this crowd."""
+    num_humans: int = 5
+    """Pedestrians per episode."""
+    human_model: str = "orca"
+    """orca or sf."""
+    robot_visible: bool = True
+    """Whether the pedestrians see the robot."""
+    scenario: str = "circle_crossing"
+    """A scenario of `colson.sim.scenarios` (circle_crossing, square_crossing, ...)."""
+
+    def params(self, base: SimParams) -> SimParams:
+        """`base` with this part's crowd."""
+        return base.replace(num_humans=self.num_humans, human_model=self.human_model,
+                            robot_visible=self.robot_visible, scenario=self.scenario)
 
 
 @dataclass(frozen=True)
@@ -289,6 +311,10 @@ class TrainConfig:
     """Seeds networks, sampling, minibatches and the training case range."""
     sim: SimParams = field(default_factory=SimParams)
     """Training episode distribution (paper: visible circle crossing, 5 ORCA pedestrians)."""
+    crowds: tuple[TrainingCrowd, ...] = ()
+    """Varied crowds: the batch's rows split into parts, each `sim` with its own crowd size, pedestrian model,
+    visibility and scenario (their `envs` add up to num_envs); validation plays val_episodes cases of each part.
+    Empty: every row plays `sim`."""
     learner: LearnerConfig = field(default_factory=LearnerConfig)
     """Network shapes, learning rates, target rate and batch size, shared by every learner."""
     params: typing.Any = None
@@ -358,9 +384,30 @@ class TrainConfig:
         if self.replay_capacity < self.learner.batch_size:  # every learner draws minibatches of this size
             raise ValueError(f"replay_capacity must be >= learner.batch_size ({self.learner.batch_size}, the "
                              f"learners' minibatch size); got {self.replay_capacity}")
+        for k, crowd in enumerate(self.crowds):
+            if not isinstance(crowd, TrainingCrowd):
+                raise ValueError(f"crowds[{k}] must be a TrainingCrowd; got {type(crowd).__name__}")
+            _check_int(crowd, "envs", 1, where=f"crowds[{k}].")
+            try:
+                crowd.params(self.sim)
+            except ValueError as exc:
+                raise ValueError(f"crowds[{k}]: {exc}") from None
+        if self.crowds and sum(c.envs for c in self.crowds) != self.num_envs:
+            raise ValueError(f"crowds: their envs must add up to num_envs ({self.num_envs}); got "
+                             f"{' + '.join(str(c.envs) for c in self.crowds)}")
         if self.val_episodes > SPLIT_SIZE["val"]:
             raise ValueError(f"val_episodes must be <= {SPLIT_SIZE['val']} (the val split's size); "
                              f"got {self.val_episodes}")
+
+    @property
+    def crowd_params(self) -> list[SimParams]:
+        """Each part's episode distribution; [sim] without crowds."""
+        return [c.params(self.sim) for c in self.crowds] or [self.sim]
+
+    @property
+    def num_slots(self) -> int:
+        """Pedestrian slots of a transition: the largest crowd trained among."""
+        return max(p.num_humans for p in self.crowd_params)
 
     @staticmethod
     def named_base(name: str, where: str = "base") -> dict:

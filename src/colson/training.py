@@ -58,7 +58,7 @@ from colson.algos.common import (LearnerBase, ObsSpec, ReplayBuffer, action_to_c
                                  make_batch, obs_to_tensors, pad_humans, returns_to_go, transition_columns)
 from colson.config import ConfigError, TrainConfig, from_dict, from_yaml, to_dict, to_yaml
 from colson.io import atomic_write_text, folder_lock, remove_temp_files
-from colson.sim.env import BatchedCrowdEnv
+from colson.sim.env import BatchedCrowdEnv, MixedCrowdEnv
 from colson.sim.state import CrowdState, Observation, Outcome
 
 
@@ -125,26 +125,47 @@ def extend_run(run_dir: str | Path, episodes: int) -> TrainConfig:
 # Environment snapshot (plain arrays, for exact resume)
 
 
-def env_state(env: BatchedCrowdEnv, episode_ids: np.ndarray) -> dict[str, torch.Tensor]:
-    out = {f"crowd.{f.name}": torch.from_numpy(np.ascontiguousarray(getattr(env.state, f.name)))
-           for f in fields(CrowdState)}
-    out["episode_return"] = torch.from_numpy(env.episode_return.copy())
-    out["episode_steps"] = torch.from_numpy(env.episode_steps.copy())
-    out["next_case"] = torch.tensor(env._next, dtype=torch.int64)  # the env's case counter
-    out["episode_ids"] = torch.from_numpy(episode_ids.copy())
+TrainingEnv = BatchedCrowdEnv | MixedCrowdEnv
+
+
+def make_env(cfg: TrainConfig, split: str = "train", rows: int | None = None) -> TrainingEnv:
+    """The run's environments: cfg.num_envs rows of cfg.sim, or of its crowds (`TrainConfig.crowds`); with
+    `rows`, that many per crowd, from the split's first case (validation)."""
+    if not cfg.crowds:
+        return BatchedCrowdEnv(cfg.sim, rows or cfg.num_envs, seed=cfg.seed if rows is None else 0, split=split)
+    counts = [rows] * len(cfg.crowds) if rows else [c.envs for c in cfg.crowds]
+    return MixedCrowdEnv(cfg.crowd_params, counts, seed=cfg.seed if rows is None else 0, split=split)
+
+
+def env_state(env: TrainingEnv, episode_ids: np.ndarray) -> dict[str, torch.Tensor]:
+    """The environments' state as plain arrays (a mixed batch's parts under `partK.`), for exact resume."""
+    out = {"episode_ids": torch.from_numpy(episode_ids.copy())}
+    parts = env.envs if isinstance(env, MixedCrowdEnv) else [env]
+    for k, part in enumerate(parts):
+        prefix = f"part{k}." if isinstance(env, MixedCrowdEnv) else ""
+        out.update({f"{prefix}crowd.{f.name}": torch.from_numpy(np.ascontiguousarray(getattr(part.state, f.name)))
+                    for f in fields(CrowdState)})
+        out[f"{prefix}episode_return"] = torch.from_numpy(part.episode_return.copy())
+        out[f"{prefix}episode_steps"] = torch.from_numpy(part.episode_steps.copy())
+        out[f"{prefix}next_case"] = torch.tensor(part._next, dtype=torch.int64)  # the env's case counter
     return out
 
 
-def restore_env(env: BatchedCrowdEnv, saved: dict[str, torch.Tensor]) -> tuple[Observation, np.ndarray]:
-    arrays = {f.name: saved[f"crowd.{f.name}"].numpy().copy() for f in fields(CrowdState)
-              if f"crowd.{f.name}" in saved}
-    if "human_speed" not in arrays:  # checkpoints from before per-pedestrian speeds: everyone walked at v_pref
-        arrays["human_speed"] = np.full(arrays["human_pos"].shape[:2], env.params.human_v_pref)
-    env.state = CrowdState(**arrays)
-    env.episode_return = saved["episode_return"].numpy().copy()
-    env.episode_steps = saved["episode_steps"].numpy().copy()
-    env._next = int(saved["next_case"])
-    return env.crowd.observe(env.state), saved["episode_ids"].numpy().copy()
+def restore_env(env: TrainingEnv, saved: dict[str, torch.Tensor]) -> tuple[Observation, np.ndarray]:
+    parts = env.envs if isinstance(env, MixedCrowdEnv) else [env]
+    for k, part in enumerate(parts):
+        prefix = f"part{k}." if isinstance(env, MixedCrowdEnv) else ""
+        arrays = {f.name: saved[f"{prefix}crowd.{f.name}"].numpy().copy() for f in fields(CrowdState)
+                  if f"{prefix}crowd.{f.name}" in saved}
+        if "human_speed" not in arrays:  # checkpoints from before per-pedestrian speeds: everyone walked at v_pref
+            arrays["human_speed"] = np.full(arrays["human_pos"].shape[:2], part.params.human_v_pref)
+        part.state = CrowdState(**arrays)
+        part.episode_return = saved[f"{prefix}episode_return"].numpy().copy()
+        part.episode_steps = saved[f"{prefix}episode_steps"].numpy().copy()
+        part._next = int(saved[f"{prefix}next_case"])
+    obs = [part.crowd.observe(part.state) for part in parts]
+    obs = env._cat(obs) if isinstance(env, MixedCrowdEnv) else obs[0]
+    return obs, saved["episode_ids"].numpy().copy()
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -153,9 +174,10 @@ def restore_env(env: BatchedCrowdEnv, saved: dict[str, torch.Tensor]) -> tuple[O
 
 @torch.inference_mode()
 def validate(algo: LearnerBase, cfg: TrainConfig) -> dict[str, float]:
-    """One episode on each of the first `val_episodes` val cases with the full chain, no exploration noise."""
-    n = cfg.val_episodes
-    env = BatchedCrowdEnv(cfg.sim, n, seed=0, split="val", first_case=0)
+    """One episode on each of the first `val_episodes` val cases (of each crowd, `TrainConfig.crowds`) with the
+    full chain, no exploration noise; rates over all of them."""
+    env = make_env(cfg, "val", rows=cfg.val_episodes)
+    n = env.num_envs
     gen = torch.Generator().manual_seed(10_007 * (cfg.seed + 1))  # independent of the training streams
     obs = env.reset()
     outcome = np.zeros(n, np.int8)
@@ -196,7 +218,7 @@ def save_policy(path: Path, algo: LearnerBase, cfg: TrainConfig, extra: dict) ->
 
 
 def _save_training(path: Path, algo: LearnerBase, cfg: TrainConfig, loop: LoopState, rng: np.random.Generator,
-                   env: BatchedCrowdEnv, episode_ids: np.ndarray, recent: deque, replay: ReplayBuffer) -> Path:
+                   env: TrainingEnv, episode_ids: np.ndarray, recent: deque, replay: ReplayBuffer) -> Path:
     state = {"algo": algo.state_dict(), "env": env_state(env, episode_ids)}
     meta = {"kind": "training", "config": to_dict(cfg),
             "loop": {f.name: getattr(loop, f.name) for f in fields(LoopState)},
@@ -325,7 +347,7 @@ def _terminal(cfg: TrainConfig, terminated: np.ndarray, truncated: np.ndarray) -
     return terminated if cfg.bootstrap_timeouts else terminated | truncated
 
 
-def _collect(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig, episode_ids: np.ndarray,
+def _collect(env: TrainingEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig, episode_ids: np.ndarray,
              loop: LoopState, algo: LearnerBase, episodes: int, act) -> Observation:
     """Store the transitions of the actions act() gives, (B, 2) in the box, until `episodes` episodes have
     finished."""
@@ -345,14 +367,14 @@ def _collect(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: 
     return obs
 
 
-def _prefill(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
+def _prefill(env: TrainingEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
              episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
     """Store ORCA-robot episodes (the demonstrator of the pre-filled dataset) until enough have finished."""
     return _collect(env, obs, replay, cfg, episode_ids, loop, algo, cfg.prefill_episodes,
                     lambda: command_to_action(env.orca_actions(), cfg.sim))
 
 
-def _explore_uniform(env: BatchedCrowdEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
+def _explore_uniform(env: TrainingEnv, obs: Observation, replay: ReplayBuffer, cfg: TrainConfig,
                      episode_ids: np.ndarray, loop: LoopState, algo: LearnerBase) -> Observation:
     """Store episodes of actions drawn uniformly over the box [-1, 1]^2 until `random_episodes` have finished.
     Their generator is their own ([seed, 29]), so a run without them draws the same minibatches as before."""
@@ -441,8 +463,8 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: st
         raise ValueError(f"random_episodes must be 0 for algo {cfg.algo}: it learns from the pre-fill only and "
                          f"stores no online episode; got {cfg.random_episodes}")
     rng = np.random.default_rng([cfg.seed, 17])
-    env = BatchedCrowdEnv(cfg.sim, cfg.num_envs, seed=cfg.seed, split="train")
-    replay = ReplayBuffer(cfg.replay_capacity, transition_columns(cfg.sim.num_humans, spec, algo.replay_columns))
+    env = make_env(cfg)
+    replay = ReplayBuffer(cfg.replay_capacity, transition_columns(cfg.num_slots, spec, algo.replay_columns))
     loop = LoopState(next_log=cfg.log_every_episodes, next_val=cfg.val_every_episodes or -1,
                      next_ckpt=cfg.checkpoint_every_episodes)
     recent: deque = deque(maxlen=cfg.success_window)

@@ -5,8 +5,11 @@ regenerated before `step` returns, so the returned observation of an ended row i
 its next episode; the observation the episode ended on is in `info["final_obs"]`.
 
 Cases: each reset hands out the next case index of the split, in row order. A training env with seed S starts
-at case S * 10^7, so different seeds never share episodes; val and test start at `first_case` and wrap at the
-split size (CrowdNav wraps at 500 test cases).
+at case S * 10^7 + first_case (first_case < 10^7), so different seeds never share episodes; val and test start at
+`first_case` and wrap at the split size (CrowdNav wraps at 500 test cases).
+
+`MixedCrowdEnv` steps several episode distributions (crowd sizes, pedestrian models, visibility, scenarios) as one
+batch, for policies trained on varied crowds.
 """
 
 from __future__ import annotations
@@ -16,6 +19,9 @@ import numpy as np
 from colson.sim.crowd import Crowd, StepOut, write_episode
 from colson.sim.scenarios import generate
 from colson.sim.state import MAX_COORD, SPLIT_SIZE, SPLITS, Observation, Outcome, SimParams, check_array
+
+TRAIN_SEED_CASES = 10**7
+"""Training cases per seed: seed S plays cases S * 10^7 onwards."""
 
 
 def _is_int(value) -> bool:
@@ -28,9 +34,9 @@ class BatchedCrowdEnv:
     Args:
         params: the episode distribution.
         num_envs: B.
-        seed: selects the training case range; ignored for val and test beyond `first_case`.
+        seed: selects the training case range; ignored for val and test.
         split: train, val or test.
-        first_case: first case index handed out (val and test).
+        first_case: first case index handed out (val and test), or offset into the seed's range (train).
     """
 
     def __init__(self, params: SimParams, num_envs: int, seed: int = 0, split: str = "train", first_case: int = 0):
@@ -42,16 +48,17 @@ class BatchedCrowdEnv:
             raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
         if not (_is_int(seed) and seed >= 0):
             raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
-        size = SPLIT_SIZE[split]
+        size = TRAIN_SEED_CASES if split == "train" else SPLIT_SIZE[split]
         if not (_is_int(first_case) and 0 <= first_case < size):
-            raise ValueError(f"first_case must be an integer from 0 to {size - 1} (split {split!r} has {size} cases); "
+            raise ValueError(f"first_case must be an integer from 0 to {size - 1} (split {split!r} has {size} cases"
+                             f"{' per seed' if split == 'train' else ''}); "
                              f"got {first_case!r}")
         num_envs, seed, first_case = int(num_envs), int(seed), int(first_case)
         self.params = params
         self.crowd = Crowd(params)
         self.num_envs = num_envs
         self.split = split
-        self._start = seed * 10**7 if split == "train" else first_case
+        self._start = seed * TRAIN_SEED_CASES + first_case if split == "train" else first_case
         self._next = self._start
         self.state = None
         self.episode_return = np.zeros(num_envs)
@@ -104,3 +111,103 @@ class BatchedCrowdEnv:
     def orca_actions(self) -> np.ndarray:
         """(B, 2) actions of the ORCA robot policy for the current state (the demonstrator)."""
         return self.crowd.orca_actions(self.state)
+
+
+def pad_observation(obs: Observation, num_slots: int) -> Observation:
+    """`obs` with its pedestrian slots padded (masked, zero features) up to `num_slots`."""
+    B, N, F = obs.humans.shape
+    if N == num_slots:
+        return obs
+    humans = np.zeros((B, num_slots, F), obs.humans.dtype)
+    mask = np.zeros((B, num_slots), bool)
+    humans[:, :N], mask[:, :N] = obs.humans, obs.mask
+    return Observation(robot=obs.robot, humans=humans, mask=mask, robot_pos=obs.robot_pos,
+                       wall_point=obs.wall_point, target_prev_pos=obs.target_prev_pos)
+
+
+def concat_observations(parts: list[Observation], num_slots: int) -> Observation:
+    """Row-wise concatenation, pedestrian slots padded to `num_slots`."""
+    parts = [pad_observation(o, num_slots) for o in parts]
+    return Observation(**{name: np.concatenate([getattr(o, name) for o in parts])
+                          for name in Observation.__dataclass_fields__})
+
+
+# The fields every part of a mixed batch must share: the robot, its actions and the reward are one task.
+_SHARED_FIELDS = ("kinematics", "dt", "time_limit", "robot_radius", "robot_v_pref", "max_rotation", "gamma",
+                  "discomfort_dist", "discomfort_penalty_factor", "discomfort_dt_factor", "success_reward",
+                  "collision_penalty")
+
+
+class MixedCrowdEnv:
+    """Several episode distributions stepped as one batch: rows [r_k, r_k + rows[k]) follow `params[k]`.
+
+    Each part is a `BatchedCrowdEnv` of its own (its pedestrians' model, visibility, crowd size and walls are
+    fixed per part, as the kernels take them); observations are concatenated in part order with the pedestrian
+    slots padded to the largest crowd (padding is masked, and masked slots change no action). The parts must
+    share the robot and the reward (`_SHARED_FIELDS`).
+
+    Cases: on the train split, part k plays the seed's cases from k * 10^7 / K on, so parts never share a case;
+    on val and test every part plays the split's cases from `first_case`, as `colson eval` would.
+
+    Args:
+        params: the parts' episode distributions.
+        rows: environments per part (each >= 1).
+        seed, split, first_case: as `BatchedCrowdEnv`.
+    """
+
+    def __init__(self, params, rows, seed: int = 0, split: str = "train", first_case: int = 0):
+        params, rows = list(params), list(rows)
+        if not params or len(params) != len(rows):
+            raise ValueError(f"params and rows must be non-empty lists of one length; got {len(params)} and "
+                             f"{len(rows)}")
+        for k, p in enumerate(params):
+            if not isinstance(p, SimParams):
+                raise TypeError(f"params[{k}] must be a SimParams; got {type(p).__name__}")
+            for name in _SHARED_FIELDS:
+                if getattr(p, name) != getattr(params[0], name):
+                    raise ValueError(f"params[{k}].{name} must equal params[0].{name} ({getattr(params[0], name)!r}): "
+                                     f"one batch has one robot and one reward; got {getattr(p, name)!r}")
+        for k, n in enumerate(rows):
+            if not (_is_int(n) and n >= 1):
+                raise ValueError(f"rows[{k}] must be an integer >= 1; got {n!r}")
+        K = len(params)
+        offsets = [k * (TRAIN_SEED_CASES // K) for k in range(K)] if split == "train" else [first_case] * K
+        self.envs = [BatchedCrowdEnv(p, int(n), seed, split, off) for p, n, off in zip(params, rows, offsets)]
+        self.params = params[0]
+        self.num_envs = int(sum(rows))
+        self.num_slots = max(p.num_humans for p in params)
+        self.split = split
+        self._bounds = np.cumsum([0] + [int(n) for n in rows])
+        self.part = np.repeat(np.arange(K), rows)
+        """(B,) index of each row's part."""
+
+    def _cat(self, parts: list[Observation]) -> Observation:
+        return concat_observations(parts, self.num_slots)
+
+    def reset(self) -> Observation:
+        return self._cat([e.reset() for e in self.envs])
+
+    def step(self, actions: np.ndarray):
+        """Step every part with its rows of `actions` (B, 2); returns (obs, reward, terminated, truncated, info)
+        as `BatchedCrowdEnv.step` does, rows in part order, info["part"] each row's part."""
+        actions = check_array("actions", actions, (self.num_envs, 2), MAX_COORD)
+        outs = [e.step(actions[a:b]) for e, a, b in zip(self.envs, self._bounds[:-1], self._bounds[1:])]
+        obs = self._cat([o[0] for o in outs])
+        reward, terminated, truncated = (np.concatenate([o[i] for o in outs]) for i in (1, 2, 3))
+        infos = [o[4] for o in outs]
+        info = {key: (self._cat([i[key] for i in infos]) if key == "final_obs"
+                      else np.concatenate([i[key] for i in infos])) for key in infos[0]}
+        info["part"] = self.part.copy()
+        return obs, reward, terminated, truncated, info
+
+    def orca_actions(self) -> np.ndarray:
+        """(B, 2) actions of the ORCA robot policy for the current state, rows in part order."""
+        return np.concatenate([e.orca_actions() for e in self.envs])
+
+    @property
+    def episode_return(self) -> np.ndarray:
+        return np.concatenate([e.episode_return for e in self.envs])
+
+    @property
+    def episode_steps(self) -> np.ndarray:
+        return np.concatenate([e.episode_steps for e in self.envs])
