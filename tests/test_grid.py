@@ -137,6 +137,20 @@ def test_a_train_grid_takes_one_config_per_algorithm_and_the_preset_for_the_othe
         grid.parse_grid({"mode": "train", "methods": ["bc"], "config": 3})
 
 
+def test_an_edit_in_a_base_config_names_new_train_cells(tmp_path):
+    (tmp_path / "base.yaml").write_text("base: qsm-a\nnum_episodes: 100\n")
+    (tmp_path / "run.yaml").write_text("base: base.yaml\nseed: 3\n")
+    spec = {"mode": "train", "methods": ["qsm-a"], "config": "run.yaml"}
+    before = grid.parse_grid(spec, base_dir=tmp_path).cells[0]
+    assert grid.parse_grid(spec, base_dir=tmp_path).cells[0].name == before.name
+    (tmp_path / "base.yaml").write_text("base: qsm-a\nnum_episodes: 200\n")
+    after = grid.parse_grid(spec, base_dir=tmp_path).cells[0]
+    assert after.name != before.name and after.config == before.config
+    (tmp_path / "base.yaml").write_text("base: run.yaml\n")
+    with pytest.raises(grid.GridError, match="config': config files name each other as base in a cycle"):
+        grid.parse_grid(spec, base_dir=tmp_path)
+
+
 def test_train_cells_write_a_summary_and_a_training_curve_and_resume_a_started_run(tmp_path, monkeypatch):
     from colson import api
 

@@ -201,6 +201,25 @@ def _read_layers(path: Path, cls, seen: tuple[Path, ...]) -> dict:
     return merge(under, data)
 
 
+def config_files(path: str | Path) -> list[Path]:
+    """A config file and the files its `base:` chain names, in that order (a preset name ends the chain): every
+    file whose text decides the config."""
+    chain = [Path(path)]
+    while True:
+        try:
+            data = yaml.safe_load(chain[-1].read_text())
+        except (OSError, yaml.YAMLError) as e:
+            raise ConfigError(f"cannot read {chain[-1]}: {e}") from e
+        base = data.get("base") if isinstance(data, dict) else None
+        if not (isinstance(base, str) and base.endswith((".yaml", ".yml"))):
+            return chain
+        nxt = chain[-1].parent / base
+        if nxt.resolve() in {c.resolve() for c in chain}:
+            raise ConfigError(f"config files name each other as base in a cycle: "
+                              f"{' -> '.join(str(c) for c in (*chain, nxt))}")
+        chain.append(nxt)
+
+
 def merge(base: dict, over: dict) -> dict:
     """`over` on top of `base`: nested mappings merge key by key, any other value replaces."""
     out = dict(base)

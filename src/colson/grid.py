@@ -311,7 +311,8 @@ def _parse_train(spec: dict, seeds: list[int], cpus, base_dir: Path | None) -> G
 
 
 def _config_file(config, key: str, base_dir: Path | None) -> tuple[str | None, str | None]:
-    """(path, digest of its text) of a train config; (None, None) for the preset."""
+    """(path, digest of its text and of every file its `base:` chain names) of a train config, so that an edit
+    in a base names new cells too; (None, None) for the preset."""
     if config is None:
         return None, None
     if not isinstance(config, (str, os.PathLike)):
@@ -320,7 +321,13 @@ def _config_file(config, key: str, base_dir: Path | None) -> tuple[str | None, s
     path = Path(config) if base_dir is None or Path(config).is_absolute() else Path(base_dir) / config
     if not path.is_file():
         raise GridError(f"grid key '{key}': no such file {path}")
-    return str(path), hashlib.sha1(path.read_bytes()).hexdigest()[:12]
+    from colson.config import ConfigError, config_files
+
+    try:
+        texts = b"".join(p.read_bytes() for p in config_files(path))
+    except ConfigError as e:
+        raise GridError(f"grid key '{key}': {e}") from None
+    return str(path), hashlib.sha1(texts).hexdigest()[:12]
 
 
 def _parse_eval(spec: dict, seeds: list[int], cpus) -> Grid:
