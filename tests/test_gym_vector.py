@@ -169,8 +169,10 @@ def test_same_seed_same_trajectory():
     assert (other_cases != cases).all() and not np.array_equal(other[0], first[0])
     again, _ = rollout(envs, 5)  # reseeding the same object replays
     np.testing.assert_array_equal(again[-1], first[-1])
-    replay, _ = rollout(envs, None)  # no seed: the last seed's sequence again (BatchedCrowdEnv.reset)
-    np.testing.assert_array_equal(replay[-2], first[-2])
+    played = envs.sim._next
+    _, fresh_cases = rollout(envs, None)  # no seed: the next cases not yet played, as the single env
+    np.testing.assert_array_equal(fresh_cases, played + np.arange(B))
+    assert not set(fresh_cases) & set(cases)
 
 
 def test_split_first_case_and_refusals():

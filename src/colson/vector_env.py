@@ -12,8 +12,8 @@ the single env's step info would have said is `info["final_info"]` (arrays over 
 
 Seeding, as BatchedCrowdEnv documents it: `reset(seed=S)` plays training cases S * 10^7, S * 10^7 + 1, ... in
 row order and every autoreset takes the next case; val and test (`make_vec(..., split="test", first_case=i)`)
-start at case i whatever the seed. `reset()` without a seed restarts the sequence of the last seed given (0
-before any), so it replays the same episodes.
+start at case i whatever the seed. `reset()` without a seed goes on with the next cases not yet played (as the
+single env does; seed 0's cases before any seed), so it starts new episodes rather than replaying them.
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ class CrowdNavVectorEnv(VectorEnv):
             self.sim = BatchedCrowdEnv(self.params, self.num_envs, seed=seed, split=self.split,
                                        first_case=self.first_case)
         super().reset(seed=seed)
-        return self._obs_info(self.sim.reset())
+        return self._obs_info(self.sim.reset(restart=self.sim.state is None))
 
     def step(self, actions):
         """Step all B rows.

@@ -69,8 +69,10 @@ class BatchedCrowdEnv:
         self._next += 1
         return case
 
-    def reset(self) -> Observation:
-        self._next = self._start
+    def reset(self, restart: bool = True) -> Observation:
+        """Start B episodes: the first cases of the range again (restart), or the next ones not yet handed out."""
+        if restart:
+            self._next = self._start
         cases = [self._next_case() for _ in range(self.num_envs)]
         episodes = [generate(self.params, self.split, c) for c in cases]
         self.state = self.crowd.initial_state(episodes, np.array(cases), self.params.num_humans)
