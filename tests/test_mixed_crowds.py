@@ -9,15 +9,12 @@ import torch
 from safetensors.torch import load_file
 
 from colson import training
-from colson.algos.common import LearnerConfig
 from colson.algos.qsm import QSMConfig
 from colson.config import ConfigError, TrainConfig, TrainingCrowd, from_yaml, to_yaml
-from colson.nets.critic import CriticConfig
-from colson.nets.denoiser import DenoiserConfig
-from colson.nets.gnn import GNNConfig
 from colson.policy import load_policy
 from colson.sim.env import TRAIN_SEED_CASES, BatchedCrowdEnv, MixedCrowdEnv
 from colson.sim.state import SimParams
+from tests.test_training import TINY as TRAINING_TINY
 
 PARTS = [SimParams(num_humans=5), SimParams(num_humans=10, human_model="sf", robot_visible=False),
          SimParams(scenario="square_crossing", num_humans=3)]
@@ -80,11 +77,8 @@ def test_a_mixed_batch_has_one_robot_and_refuses_bad_parts():
         env.step(np.zeros((2, 2)))
 
 
-TINY = TrainConfig(
-    sim=SimParams(time_limit=6.0), num_episodes=24, prefill_episodes=8, num_envs=4, updates_per_episode=2.0,
-    replay_capacity=5000, checkpoint_every_episodes=12, val_every_episodes=12, val_episodes=2, log_every_episodes=8,
-    learner=LearnerConfig(gnn=GNNConfig(hidden=16, embed=8), denoiser=DenoiserConfig(hidden=(32, 32), num_steps=10),
-                          critic=CriticConfig(hidden=(32, 32)), batch_size=32, target_sampling_steps=3),
+TINY = dataclasses.replace(
+    TRAINING_TINY, num_episodes=24, checkpoint_every_episodes=12, val_every_episodes=12, val_episodes=2,
     params=QSMConfig(alpha_anneal_episodes=24),
     crowds=(TrainingCrowd(envs=2, num_humans=3), TrainingCrowd(envs=1, num_humans=7, human_model="sf"),
             TrainingCrowd(envs=1, num_humans=5, robot_visible=False, scenario="square_crossing")),
