@@ -1,5 +1,6 @@
 """Training among varied crowds: `MixedCrowdEnv` and `TrainConfig.crowds`."""
 
+import csv
 import dataclasses
 import json
 
@@ -111,6 +112,13 @@ def test_training_among_mixed_crowds_runs_validates_on_every_part_and_resumes_ex
     assert training.make_env(TINY, "val", rows=TINY.val_episodes).num_envs == 3 * TINY.val_episodes
     val = json.loads((tmp_path / "run" / "best.json").read_text())["val"]
     assert 0.0 <= val["val_success"] <= 1.0
+    assert [p["crowd"] for p in val["parts"]] == ["circle_crossing-orca-visible-n3", "circle_crossing-sf-visible-n7",
+                                                  "square_crossing-orca-invisible-n5"]
+    pooled = np.mean([p["success"] for p in val["parts"]])  # equal rows per crowd: the pooled rate is their mean
+    assert val["val_success"] == pytest.approx(pooled)
+    with open(tmp_path / "run" / "val_parts.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["episodes"]) for r in rows] == [12] * 3 + [24] * 3
     policy = load_policy(best)  # a policy among up to 7 pedestrians acts on any crowd size
     for n in (1, 7, 12):
         v = policy.act_one((0, -4, 0, 0, 0, 4, 1.57), [[0.0, float(i), 0.0, 0.0] for i in range(n)])
@@ -120,3 +128,4 @@ def test_training_among_mixed_crowds_runs_validates_on_every_part_and_resumes_ex
     training.train(training.load_run_config(tmp_path / "short"), tmp_path / "short", resume=True, progress=False,
                    extend_to=TINY.num_episodes)
     _same_state(tmp_path / "run", tmp_path / "short")
+    assert (tmp_path / "short" / "val_parts.csv").read_text() == (tmp_path / "run" / "val_parts.csv").read_text()

@@ -66,6 +66,8 @@ CSV_FIELDS = ("episodes", "env_steps", "updates", "wall_s", "episodes_per_s", "a
               "collision_rate", "timeout_rate", "episode_steps", "critic_loss", "score_loss", "q1", "target_q",
               "grad_q_norm")
 VAL_FIELDS = ("episodes", "updates", "val_success", "val_collision", "val_timeout", "val_time", "best")
+VAL_PART_FIELDS = ("episodes", "crowd", "success", "collision", "timeout", "time")
+"""val_parts.csv, a row per crowd and validation of a run among varied crowds (`TrainConfig.crowds`)."""
 
 
 @dataclass
@@ -195,13 +197,23 @@ def validate(algo: LearnerBase, cfg: TrainConfig) -> dict[str, float]:
         ended = active & (info["outcome"] != Outcome.RUNNING)
         outcome[ended] = info["outcome"][ended]
         steps[ended] = info["episode_steps"][ended]
+    val = {f"val_{k}": v for k, v in _rates(outcome, steps, cfg.sim).items()}
+    if isinstance(env, MixedCrowdEnv):  # each crowd's own rates beside the pooled ones (val_parts.csv)
+        val["parts"] = [{"crowd": crowd_label(p), **_rates(outcome[env.part == k], steps[env.part == k], cfg.sim)}
+                        for k, p in enumerate(cfg.crowd_params)]
+    return val
+
+
+def _rates(outcome: np.ndarray, steps: np.ndarray, sim) -> dict[str, float]:
     success = outcome == Outcome.SUCCESS
-    return {
-        "val_success": float(success.mean()),
-        "val_collision": float((outcome == Outcome.COLLISION).mean()),
-        "val_timeout": float(((outcome == Outcome.TIMEOUT) | (outcome == Outcome.RUNNING)).mean()),
-        "val_time": float(steps[success].mean() * cfg.sim.dt) if success.any() else cfg.sim.time_limit,
-    }
+    return {"success": float(success.mean()), "collision": float((outcome == Outcome.COLLISION).mean()),
+            "timeout": float(((outcome == Outcome.TIMEOUT) | (outcome == Outcome.RUNNING)).mean()),
+            "time": float(steps[success].mean() * sim.dt) if success.any() else sim.time_limit}
+
+
+def crowd_label(p) -> str:
+    """A crowd's name in logs: scenario, pedestrian model, visibility, size (circle_crossing-sf-invisible-n20)."""
+    return f"{p.scenario}-{p.human_model}-{'visible' if p.robot_visible else 'invisible'}-n{p.num_humans}"
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -442,7 +454,7 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: st
     last_path, best_path = out / "last.safetensors", out / "best.safetensors"
     for path in (last_path, best_path):  # a checkpoint write that a kill interrupted: finish or drop it
         ckpt.recover(path)
-    remove_temp_files(out, ("config.yaml", "progress.csv", "val.csv"))
+    remove_temp_files(out, ("config.yaml", "progress.csv", "val.csv", "val_parts.csv"))
     if resume:
         saved_cfg = load_run_config(out)
         if saved_cfg != cfg:
@@ -490,12 +502,13 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: st
         obs = _prefill(env, obs, replay, cfg, episode_ids, loop, algo)
         _warm_start_critic(algo, replay, cfg, rng)
         obs = _explore_uniform(env, obs, replay, cfg, episode_ids, loop, algo)
-    for name in ("progress.csv", "val.csv"):  # rows after the checkpoint (all rows when starting over)
+    for name in ("progress.csv", "val.csv", "val_parts.csv"):  # rows after the checkpoint (all when starting over)
         _trim_csv(out / name, loop.episodes)
     algo.set_progress(loop.episodes)
 
     log = _CsvLog(out / "progress.csv", CSV_FIELDS)
     val_log = _CsvLog(out / "val.csv", VAL_FIELDS)
+    parts_log = _CsvLog(out / "val_parts.csv", VAL_PART_FIELDS) if cfg.crowds else None
     writer = _tensorboard(out, loop.episodes)
     if writer is not None and loop.episodes == 0:  # once per run: a resumed run has them from its start
         _log_config(writer, cfg)
@@ -562,7 +575,7 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: st
                 if (loop.next_val > 0 and loop.episodes >= loop.next_val) or (done and cfg.val_every_episodes):
                     if loop.next_val > 0:
                         loop.next_val = (loop.episodes // cfg.val_every_episodes + 1) * cfg.val_every_episodes
-                    _validate_and_select(algo, cfg, loop, best_path, val_log, writer, bar)
+                    _validate_and_select(algo, cfg, loop, best_path, val_log, parts_log, writer, bar)
 
                 if loop.episodes >= loop.next_ckpt or done:
                     loop.next_ckpt = (loop.episodes // cfg.checkpoint_every_episodes + 1) \
@@ -579,6 +592,8 @@ def _train(cfg: TrainConfig, out: Path, resume: bool, progress: bool, device: st
     finally:
         log.close()
         val_log.close()
+        if parts_log is not None:
+            parts_log.close()
         if writer is not None:
             writer.close()
         if bar is not None:
@@ -641,7 +656,7 @@ def _log_row(loop: LoopState, recent: deque, sums: dict, n: int, ep_steps: list,
 
 
 def _validate_and_select(algo: LearnerBase, cfg: TrainConfig, loop: LoopState, best_path: Path, val_log: _CsvLog,
-                         writer, bar) -> None:
+                         parts_log: _CsvLog | None, writer, bar) -> None:
     val = validate(algo, cfg)
     key = [val["val_success"], -val["val_collision"], -val["val_time"]]
     better = key > loop.best_key
@@ -650,9 +665,14 @@ def _validate_and_select(algo: LearnerBase, cfg: TrainConfig, loop: LoopState, b
         loop.best_episodes = loop.episodes
         save_policy(best_path, algo, cfg, {"episodes": loop.episodes, "updates": loop.updates, "val": val})
     val_log.write({"episodes": loop.episodes, "updates": loop.updates, **val, "best": int(better)})
+    for part in val.get("parts", []):
+        parts_log.write({"episodes": loop.episodes, **part})
     if writer is not None:
         for k, v in val.items():
-            writer.add_scalar(f"val/{k[4:]}", v, loop.episodes)
+            if k != "parts":
+                writer.add_scalar(f"val/{k[4:]}", v, loop.episodes)
+        for part in val.get("parts", []):
+            writer.add_scalar(f"val_crowd/{part['crowd']}/success", part["success"], loop.episodes)
     if bar is not None:
         bar.write(f"val @ {loop.episodes} ep: success {val['val_success']:.2f}, collision "
                   f"{val['val_collision']:.2f}, time {val['val_time']:.2f} s{' (best)' if better else ''}")
