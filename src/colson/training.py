@@ -166,7 +166,7 @@ def restore_env(env: TrainingEnv, saved: dict[str, torch.Tensor]) -> tuple[Obser
         part.episode_steps = saved[f"{prefix}episode_steps"].numpy().copy()
         part._next = int(saved[f"{prefix}next_case"])
     obs = [part.crowd.observe(part.state) for part in parts]
-    obs = env._cat(obs) if isinstance(env, MixedCrowdEnv) else obs[0]
+    obs = env.join(obs) if isinstance(env, MixedCrowdEnv) else obs[0]
     return obs, saved["episode_ids"].numpy().copy()
 
 

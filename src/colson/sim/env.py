@@ -175,7 +175,7 @@ class MixedCrowdEnv:
         K = len(params)
         offsets = [k * (TRAIN_SEED_CASES // K) for k in range(K)] if split == "train" else [first_case] * K
         self.envs = [BatchedCrowdEnv(p, int(n), seed, split, off) for p, n, off in zip(params, rows, offsets)]
-        self.params = params[0]
+        self.params = params[0]  # what every part shares (the robot, the reward) is read from here
         self.num_envs = int(sum(rows))
         self.num_slots = max(p.num_humans for p in params)
         self.split = split
@@ -183,21 +183,22 @@ class MixedCrowdEnv:
         self.part = np.repeat(np.arange(K), rows)
         """(B,) index of each row's part."""
 
-    def _cat(self, parts: list[Observation]) -> Observation:
+    def join(self, parts: list[Observation]) -> Observation:
+        """The parts' observations as one batch (rows in part order, slots padded to num_slots)."""
         return concat_observations(parts, self.num_slots)
 
     def reset(self) -> Observation:
-        return self._cat([e.reset() for e in self.envs])
+        return self.join([e.reset() for e in self.envs])
 
     def step(self, actions: np.ndarray):
         """Step every part with its rows of `actions` (B, 2); returns (obs, reward, terminated, truncated, info)
         as `BatchedCrowdEnv.step` does, rows in part order, info["part"] each row's part."""
         actions = check_array("actions", actions, (self.num_envs, 2), MAX_COORD)
         outs = [e.step(actions[a:b]) for e, a, b in zip(self.envs, self._bounds[:-1], self._bounds[1:])]
-        obs = self._cat([o[0] for o in outs])
+        obs = self.join([o[0] for o in outs])
         reward, terminated, truncated = (np.concatenate([o[i] for o in outs]) for i in (1, 2, 3))
         infos = [o[4] for o in outs]
-        info = {key: (self._cat([i[key] for i in infos]) if key == "final_obs"
+        info = {key: (self.join([i[key] for i in infos]) if key == "final_obs"
                       else np.concatenate([i[key] for i in infos])) for key in infos[0]}
         info["part"] = self.part.copy()
         return obs, reward, terminated, truncated, info
