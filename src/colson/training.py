@@ -28,8 +28,9 @@ Validation uses its own environment and generator, so it never perturbs training
 Signals: SIGINT or SIGTERM during the loop finishes the env step, writes last.safetensors and stops; `train` then
 returns that path, or with `raise_on_signal` raises `TrainingInterrupted` (the CLI exits 128 + the signal: 130, 143).
 
-TensorBoard (out_dir/tb): the scalars under train/ and val/, and once at the start of a run the resolved config as
-text ("config") and as hparams (dotted keys, e.g. learner.actor_lr), so runs compare in the HParams tab.
+TensorBoard (out_dir/tb): the scalars under train/ and val/ (val_crowd/ for each crowd of `TrainConfig.crowds`,
+also in val_parts.csv), and once at the start of a run the resolved config as text ("config") and as hparams
+(dotted keys, e.g. learner.actor_lr), so runs compare in the HParams tab.
 
 Model selection uses only the val split (cases 0..val_episodes-1 of colson.sim.state's val range, disjoint from
 the test cases): `best.safetensors` is the actor with the highest val success rate (ties: fewer collisions,
@@ -175,7 +176,7 @@ def restore_env(env: TrainingEnv, saved: dict[str, torch.Tensor]) -> tuple[Obser
 
 
 @torch.inference_mode()
-def validate(algo: LearnerBase, cfg: TrainConfig) -> dict[str, float]:
+def validate(algo: LearnerBase, cfg: TrainConfig) -> dict:
     """One episode on each of the first `val_episodes` val cases (of each crowd, `TrainConfig.crowds`) with the
     full chain, no exploration noise; rates over all of them."""
     env = make_env(cfg, "val", rows=cfg.val_episodes)
