@@ -56,10 +56,10 @@ import torch
 from colson import checkpoint as ckpt
 from colson.algos import learner_spec
 from colson.algos.common import (LearnerBase, ObsSpec, ReplayBuffer, action_to_command, command_to_action,
-                                 make_batch, obs_to_tensors, pad_humans, returns_to_go, transition_columns)
+                                 make_batch, obs_to_tensors, returns_to_go, transition_columns)
 from colson.config import ConfigError, TrainConfig, from_dict, from_yaml, to_dict, to_yaml
 from colson.io import atomic_write_text, folder_lock, remove_temp_files
-from colson.sim.env import BatchedCrowdEnv, MixedCrowdEnv
+from colson.sim.env import BatchedCrowdEnv, MixedCrowdEnv, pad_humans
 from colson.sim.state import CrowdState, Observation, Outcome
 
 

@@ -185,19 +185,6 @@ def obs_to_tensors(obs: Observation, device: str | torch.device = "cpu") -> ObsT
     )
 
 
-def pad_humans(humans: np.ndarray, mask: np.ndarray, num_slots: int) -> tuple[np.ndarray, np.ndarray]:
-    """Pad (B, N, F) pedestrians and (B, N) mask with masked slots up to `num_slots` (N <= num_slots)."""
-    b, n, f = humans.shape
-    if n > num_slots:
-        raise ValueError(f"observation has {n} pedestrian slots, more than the buffer's {num_slots}")
-    if n == num_slots:
-        return humans, mask
-    out_h = np.zeros((b, num_slots, f), dtype=humans.dtype)
-    out_m = np.zeros((b, num_slots), dtype=bool)
-    out_h[:, :n], out_m[:, :n] = humans, mask
-    return out_h, out_m
-
-
 # ---------------------------------------------------------------------------------------------------------------
 # Replay
 

@@ -115,14 +115,22 @@ class BatchedCrowdEnv:
         return self.crowd.orca_actions(self.state)
 
 
+def pad_humans(humans: np.ndarray, mask: np.ndarray, num_slots: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pad (B, N, F) pedestrians and (B, N) mask with masked slots up to `num_slots` (N <= num_slots)."""
+    b, n, f = humans.shape
+    if n > num_slots:
+        raise ValueError(f"observation has {n} pedestrian slots, more than the buffer's {num_slots}")
+    if n == num_slots:
+        return humans, mask
+    out_h = np.zeros((b, num_slots, f), dtype=humans.dtype)
+    out_m = np.zeros((b, num_slots), dtype=bool)
+    out_h[:, :n], out_m[:, :n] = humans, mask
+    return out_h, out_m
+
+
 def pad_observation(obs: Observation, num_slots: int) -> Observation:
     """`obs` with its pedestrian slots padded (masked, zero features) up to `num_slots`."""
-    B, N, F = obs.humans.shape
-    if N == num_slots:
-        return obs
-    humans = np.zeros((B, num_slots, F), obs.humans.dtype)
-    mask = np.zeros((B, num_slots), bool)
-    humans[:, :N], mask[:, :N] = obs.humans, obs.mask
+    humans, mask = pad_humans(obs.humans, obs.mask, num_slots)
     return Observation(robot=obs.robot, humans=humans, mask=mask, robot_pos=obs.robot_pos,
                        wall_point=obs.wall_point, target_prev_pos=obs.target_prev_pos)
 
