@@ -207,31 +207,48 @@ def check_guidance_applies(terms, sim: SimParams) -> None:
                              f"scenarios have; got scenario {sim.scenario}")
 
 
-def trained_kinematics(policy: str) -> str:
-    """The kinematics a policy name or checkpoint path was trained with (its sidecar's sim.kinematics, read
-    without loading the weights); holonomic for the rollout policies (orca) and anything without a sidecar, whose
-    loading then says what is wrong."""
+def _trained_sim(policy: str) -> dict:
+    """The sim section of a policy's sidecar, read without loading the weights; {} for the rollout policies (orca)
+    and anything without a readable sidecar, whose loading then says what is wrong."""
     from colson import checkpoint as ckpt
 
     path = _policy_file(policy)
     try:
         sim = ckpt.read_meta(path).get("config", {}).get("sim", {}) if path is not None else {}
     except (ckpt.CheckpointError, OSError):
-        return "holonomic"
-    kinematics = sim.get("kinematics", "holonomic") if isinstance(sim, dict) else "holonomic"
+        return {}
+    return sim if isinstance(sim, dict) else {}
+
+
+def trained_kinematics(policy: str) -> str:
+    """The kinematics a policy name or checkpoint path was trained with (its sidecar's sim.kinematics); holonomic
+    for the rollout policies (orca) and anything without a sidecar."""
+    kinematics = _trained_sim(policy).get("kinematics", "holonomic")
     return kinematics if isinstance(kinematics, str) else "holonomic"
+
+
+def trained_holonomic_limit(policy: str, kinematics: str = "holonomic") -> str:
+    """The holonomic velocity bound (disc or box) a policy was trained with, for a robot of `kinematics`; disc
+    for a unicycle robot, the rollout policies and anything without a sidecar."""
+    limit = _trained_sim(policy).get("holonomic_limit", "disc") if kinematics == "holonomic" else "disc"
+    return limit if isinstance(limit, str) else "disc"
 
 
 def check_kinematics(robot, sim: SimParams) -> None:
     """Refuse to run a trained policy under other kinematics than it was trained with (its training config's
-    sim.kinematics): a holonomic policy's velocities are not unicycle commands. Rollout policies take either."""
+    sim.kinematics and sim.holonomic_limit): a holonomic policy's velocities are not unicycle commands, and a
+    policy trained to use the box's diagonals would be scored on a robot that cannot. Rollout policies take
+    either."""
     trained = getattr(getattr(robot, "policy", None), "config", None)
     if trained is None:
         return
+    name = getattr(robot, "name", "the policy")
     if trained.sim.kinematics != sim.kinematics:
-        raise ValueError(f"kinematics must be {trained.sim.kinematics} for {getattr(robot, 'name', 'the policy')!r}, "
-                         f"which was trained with it: its velocities are not {sim.kinematics} commands; got "
-                         f"{sim.kinematics}")
+        raise ValueError(f"kinematics must be {trained.sim.kinematics} for {name!r}, which was trained with it: its "
+                         f"velocities are not {sim.kinematics} commands; got {sim.kinematics}")
+    if trained.sim.holonomic_limit != sim.holonomic_limit:
+        raise ValueError(f"holonomic_limit must be {trained.sim.holonomic_limit} for {name!r}, which was trained "
+                         f"with it; got {sim.holonomic_limit}")
 
 
 def resolve_device(device: str, command: str) -> str:
@@ -673,4 +690,4 @@ def train(algo: str | None = None, config_path=None, seed: int | None = None, ep
 __all__ = ["EvalSpec", "evaluate", "write_results", "format_table", "make_policy", "parse_guidance", "CORE_KEYS",
            "check_output_path", "check_seed", "STILL_SUFFIXES", "ANIMATION_SUFFIXES", "guidance_weights",
            "fill_guidance_weights", "check_guidance_applies", "check_kinematics", "trained_kinematics",
-           "resolve_device", "DEVICES"]
+           "trained_holonomic_limit", "resolve_device", "DEVICES"]

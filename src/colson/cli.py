@@ -79,7 +79,11 @@ def _device_option(command: str):
     return click.option("--device", type=click.Choice(DEVICES), default="cpu", show_default=True, help=help_)
 
 
-def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width=None, corridor_offset=None):
+def _sim_params(policy, scenario, human_model, visible, humans, kinematics, corridor_width=None,
+                corridor_offset=None):
+    """The episodes' SimParams; the robot (kinematics unless given, and its holonomic velocity bound) is the one
+    `policy` was trained with."""
+    from colson import api
     from colson.sim.state import HALLWAY_SCENARIOS, SimParams
 
     for option, value in (("--corridor-width", corridor_width), ("--corridor-offset", corridor_offset)):
@@ -88,8 +92,10 @@ def _sim_params(scenario, human_model, visible, humans, kinematics, corridor_wid
                              f"({', '.join(HALLWAY_SCENARIOS)}); got --scenario {scenario}")
     extra = {k: v for k, v in (("corridor_width", corridor_width), ("corridor_offset", corridor_offset))
              if v is not None}
+    kinematics = api.trained_kinematics(policy) if kinematics is None else kinematics
     return SimParams.for_scenario(scenario, humans, human_model=human_model, robot_visible=visible,
-                                  kinematics=kinematics, **extra)
+                                  kinematics=kinematics,
+                                  holonomic_limit=api.trained_holonomic_limit(policy, kinematics), **extra)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -136,10 +142,9 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
                                        ("--render", render_path, api.STILL_SUFFIXES)):
             api.check_output_path(path, option, suffixes)
         policy = api.DEFAULT_POLICY if policy is None else policy
-        kinematics = api.trained_kinematics(policy) if kinematics is None else kinematics
         spec = api.EvalSpec(policy=policy,
-                            sim=_sim_params(scenario, human_model, visible, humans, kinematics, corridor_width,
-                                           corridor_offset),
+                            sim=_sim_params(policy, scenario, human_model, visible, humans, kinematics,
+                                            corridor_width, corridor_offset),
                             episodes=episodes, first_case=first_case, split=split, seed=seed,
                             guidance=tuple(guidance), workers=workers, batch_size=batch_size,
                             torch_threads=torch_threads, method=method, train_seed=train_seed,
@@ -267,8 +272,7 @@ def render_cmd(policy, scenario, human_model, visible, humans, kinematics, corri
         api.check_output_path(out, "--out", api.STILL_SUFFIXES if compare else
                               api.STILL_SUFFIXES + api.ANIMATION_SUFFIXES)
         policy = api.DEFAULT_POLICY if policy is None else policy
-        kinematics = api.trained_kinematics(policy) if kinematics is None else kinematics
-        sim = _sim_params(scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset)
+        sim = _sim_params(policy, scenario, human_model, visible, humans, kinematics, corridor_width, corridor_offset)
         paths = api.render(policy, sim, case, tuple(guidance), compare,
                            seed, Path(out), guided_sampler, guidance_samples)
     except USER_ERRORS as exc:

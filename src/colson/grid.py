@@ -436,7 +436,8 @@ def _eval_spec(cell: Cell, grid: Grid):
               if v is not None}
     kinematics = cell.kinematics or api.trained_kinematics(cell.policy)  # as colson eval defaults it
     sim = SimParams(scenario=cell.scenario, human_model=cell.human_model, robot_visible=cell.visible,
-                    num_humans=cell.humans, kinematics=kinematics, **layout)
+                    num_humans=cell.humans, kinematics=kinematics,
+                    holonomic_limit=api.trained_holonomic_limit(cell.policy, kinematics), **layout)
     return api.EvalSpec(policy=cell.policy, sim=sim, episodes=cell.episodes, first_case=cell.first_case,
                         split=cell.split, seed=cell.eval_seed, guidance=cell.guidance, workers=grid.workers,
                         batch_size=grid.batch_size, torch_threads=grid.torch_threads, method=cell.method,

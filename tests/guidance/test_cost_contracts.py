@@ -27,6 +27,7 @@ from tests.guidance.test_kernel import steep_actor
 
 NAMES = list(COSTS)
 KINEMATICS = ["holonomic", "unicycle"]
+ROBOTS = [("holonomic", "disc"), ("holonomic", "box"), ("unicycle", "disc")]  # (kinematics, holonomic_limit)
 
 
 def make_policy(actor, kinematics: str = "holonomic", v_pref: float = 1.0) -> DiffusionPolicy:
@@ -35,10 +36,12 @@ def make_policy(actor, kinematics: str = "holonomic", v_pref: float = 1.0) -> Di
     return DiffusionPolicy(actor, TrainConfig(sim=SimParams(robot_v_pref=v_pref, kinematics="unicycle")))
 
 
-def both_chains(actor, obs, terms, kinematics: str, v_pref: float = 1.0, noise_seed: int = 3):
-    """(compiled, torch) guided chains of the same noise, the costs mapping actions by `kinematics`."""
+def both_chains(actor, obs, terms, kinematics: str, v_pref: float = 1.0, noise_seed: int = 3, limit: str = "disc"):
+    """(compiled, torch) guided chains of the same noise, the costs mapping actions by `kinematics` (and a
+    holonomic robot's `limit`)."""
     t = obs_to_tensors(obs)
-    guidance = build_guidance(terms, obs, SimParams(robot_v_pref=v_pref), v_pref=v_pref, kinematics=kinematics)
+    guidance = build_guidance(terms, obs, SimParams(robot_v_pref=v_pref, holonomic_limit=limit), v_pref=v_pref,
+                              kinematics=kinematics)
     noise = torch.randn(K + 1, obs.batch_size, 2, generator=torch.Generator().manual_seed(noise_seed))
     with torch.no_grad():
         ref = actor.sample(t.robot, t.humans, t.mask, noise=noise, guidance=guidance)
@@ -57,11 +60,12 @@ def with_input(name: str, b: int, seed: int, none=(), near=(0.2, 1.5)) -> Observ
 
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("v_pref", [1.0, 0.7])
-@pytest.mark.parametrize("kinematics", KINEMATICS)
-def test_compiled_gradient_equals_autograd_of_the_torch_cost(name, v_pref, kinematics):
+@pytest.mark.parametrize("kinematics,limit", ROBOTS)
+def test_compiled_gradient_equals_autograd_of_the_torch_cost(name, v_pref, kinematics, limit):
     b, none = 40, range(0, 40, 5)
     obs = with_input(name, b, seed=1, none=none)
-    guidance = build_guidance([(name, 2.5)], obs, PARAMS, v_pref=v_pref, kinematics=kinematics)
+    guidance = build_guidance([(name, 2.5)], obs, PARAMS.replace(holonomic_limit=limit), v_pref=v_pref,
+                              kinematics=kinematics)
     # x0_hat inside and outside the unit disc and the box (Eqs. (0) and (0u) clip there), as QSM's often lies;
     # then exactly on the box's edges, where the clip's derivative is taken as torch.clamp's
     x0 = np.random.default_rng(2).uniform(-1.8, 1.8, (b, 2))
@@ -76,10 +80,10 @@ def test_compiled_gradient_equals_autograd_of_the_torch_cost(name, v_pref, kinem
 
 
 @pytest.mark.parametrize("name", NAMES)
-@pytest.mark.parametrize("kinematics", KINEMATICS)
-def test_compiled_chain_equals_the_torch_sampler(name, kinematics):
+@pytest.mark.parametrize("kinematics,limit", ROBOTS)
+def test_compiled_chain_equals_the_torch_sampler(name, kinematics, limit):
     obs = with_input(name, 12, seed=3, none=(4,))
-    got, ref = both_chains(steep_actor(), obs, ((name, 20.0),), kinematics)
+    got, ref = both_chains(steep_actor(), obs, ((name, 20.0),), kinematics, limit=limit)
     assert torch.allclose(got, ref, atol=1e-3), (got - ref).abs().max()
     assert (got - ref).abs().median() < 1e-5
     unguided, _ = both_chains(steep_actor(), obs, (), kinematics)

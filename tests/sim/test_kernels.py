@@ -102,12 +102,15 @@ def test_segment_distances():
     assert (x, y) == (1.0, 0.0)
 
 
-def test_actions_clipped_radially_and_nan_rejected():
-    out = np.empty((2, 2))
-    kernels.clip_actions(np.array([[3.0, 4.0], [0.3, 0.4]]), 1.0, math.pi / 4, True, out)
-    np.testing.assert_allclose(out, [[0.6, 0.8], [0.3, 0.4]])
+def test_actions_clipped_radially_or_to_the_box_and_nan_rejected():
+    out = np.empty((3, 2))
+    actions = np.array([[3.0, 4.0], [0.3, 0.4], [0.9, -0.9]])
+    kernels.clip_actions(actions, 1.0, math.pi / 4, True, False, out)
+    np.testing.assert_allclose(out, [[0.6, 0.8], [0.3, 0.4], [2 ** -0.5, -(2 ** -0.5)]])
+    kernels.clip_actions(actions, 1.0, math.pi / 4, True, True, out)  # each component to +-v_pref
+    np.testing.assert_allclose(out, [[1.0, 1.0], [0.3, 0.4], [0.9, -0.9]])
     with pytest.raises(ValueError, match="finite"):
-        kernels.clip_actions(np.array([[np.nan, 0.0]]), 1.0, math.pi / 4, True, np.empty((1, 2)))
+        kernels.clip_actions(np.array([[np.nan, 0.0]]), 1.0, math.pi / 4, True, False, np.empty((1, 2)))
 
 
 def test_unicycle_kinematics():

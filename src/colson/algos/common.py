@@ -98,35 +98,41 @@ class LearnerConfig:
 # Actions
 
 
-def action_to_velocity(action: np.ndarray | torch.Tensor, v_pref: float):
+def action_to_velocity(action: np.ndarray | torch.Tensor, v_pref: float, limit: str = "disc"):
     """Map algorithm actions a in [-1, 1]^2 to world-frame velocities (m/s).
 
-    v = v_pref * a, then clipped radially to the disc |v| <= v_pref. The box is the algorithm's space (diffusion
-    samplers clip to it), the disc is the robot's (the env clips radially too, so doing it here makes the stored
-    action and the executed velocity agree). Corners of the box all map onto the disc's rim.
+    v = v_pref * a, bounded as the robot is (SimParams.holonomic_limit): disc, clipped radially to |v| <= v_pref
+    (the box's corners all map onto the disc's rim); box, each component clipped to +-v_pref (the paper's code).
+    The box [-1, 1]^2 is the algorithm's space (diffusion samplers clip to it); bounding here as the env does makes
+    the stored action and the executed velocity agree.
 
     Args:
         action: (B, 2) actions in [-1, 1].
         v_pref: the robot's maximum speed.
+        limit: disc or box.
 
     Returns:
         (B, 2) velocities, same array type as `action` (numpy float64 for arrays).
     """
     if isinstance(action, torch.Tensor):
         v = v_pref * action
+        if limit == "box":
+            return v.clamp(-v_pref, v_pref)
         norm = v.norm(dim=-1, keepdim=True)
         return v * torch.clamp(v_pref / norm.clamp_min(1e-12), max=1.0)
-    v = v_pref * np.asarray(action, dtype=np.float64)
+    return _bound_velocity(v_pref * np.asarray(action, dtype=np.float64), v_pref, limit)
+
+
+def _bound_velocity(v: np.ndarray, v_pref: float, limit: str) -> np.ndarray:
+    if limit == "box":
+        return np.clip(v, -v_pref, v_pref)
     norm = np.linalg.norm(v, axis=-1, keepdims=True)
     return v * np.minimum(1.0, v_pref / np.maximum(norm, 1e-12))
 
 
-def velocity_to_action(velocity: np.ndarray, v_pref: float) -> np.ndarray:
-    """Inverse of `action_to_velocity` on the disc: a = clip_disc(v) / v_pref (float32), for demonstrations."""
-    v = np.asarray(velocity, dtype=np.float64)
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    v = v * np.minimum(1.0, v_pref / np.maximum(norm, 1e-12))
-    return (v / v_pref).astype(np.float32)
+def velocity_to_action(velocity: np.ndarray, v_pref: float, limit: str = "disc") -> np.ndarray:
+    """Inverse of `action_to_velocity`: a = bound(v) / v_pref (float32), for demonstrations."""
+    return (_bound_velocity(np.asarray(velocity, dtype=np.float64), v_pref, limit) / v_pref).astype(np.float32)
 
 
 def action_to_command(action: np.ndarray, params) -> np.ndarray:
@@ -139,7 +145,7 @@ def action_to_command(action: np.ndarray, params) -> np.ndarray:
         (B, 2) float64.
     """
     if params.kinematics == "holonomic":
-        return action_to_velocity(action, params.robot_v_pref)
+        return action_to_velocity(action, params.robot_v_pref, params.holonomic_limit)
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
     return np.stack([params.robot_v_pref * (a[..., 0] + 1.0) / 2.0, params.max_rotation * a[..., 1]], -1)
 
@@ -147,7 +153,7 @@ def action_to_command(action: np.ndarray, params) -> np.ndarray:
 def command_to_action(command: np.ndarray, params) -> np.ndarray:
     """Inverse of `action_to_command` (float32, clipped to the box), for the demonstrations of the pre-fill."""
     if params.kinematics == "holonomic":
-        return velocity_to_action(command, params.robot_v_pref)
+        return velocity_to_action(command, params.robot_v_pref, params.holonomic_limit)
     c = np.asarray(command, dtype=np.float64)
     a = np.stack([2.0 * c[..., 0] / params.robot_v_pref - 1.0, c[..., 1] / params.max_rotation], -1)
     return np.clip(a, -1.0, 1.0).astype(np.float32)

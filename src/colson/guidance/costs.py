@@ -10,6 +10,7 @@ executed action is mapped (`colson.algos.common.action_to_command`, then the sim
 kinematics (`ActionMap`). Holonomic (`colson.algos.common.action_to_velocity`):
 
     (0)  v = v_pref * x0_hat, clipped radially to |v| <= v_pref                                  (m/s)
+         (or each component to +-v_pref where SimParams.holonomic_limit is box)
 
 Unicycle, theta the robot's world heading before the step (`world_heading`), rho the maximum rotation, a = x0_hat
 clipped to the box: speed s = v_pref (a_0 + 1) / 2, heading change rho a_1, applied before the move:
@@ -95,6 +96,8 @@ class ActionMap(NamedTuple):
     """rho of (0u), the heading change at a_1 = 1 (rad); None for holonomic kinematics."""
     heading: np.ndarray | None = None
     """(B,) float64 world heading theta before the step, for (0u): unicycle rows steer relative to it."""
+    box: bool = False
+    """Holonomic only: v bounded to the box |v_x|, |v_y| <= v_pref instead of the disc (SimParams.holonomic_limit)."""
 
     @property
     def unicycle(self) -> bool:
@@ -103,7 +106,8 @@ class ActionMap(NamedTuple):
     def velocity_fn(self) -> Callable[[torch.Tensor], torch.Tensor]:
         """x0_hat (B, 2) -> v (B, 2), differentiable; the heading is converted once per dtype and device."""
         if not self.unicycle:
-            return lambda x0_hat: action_to_velocity(x0_hat, self.v_pref)
+            limit = "box" if self.box else "disc"
+            return lambda x0_hat: action_to_velocity(x0_hat, self.v_pref, limit)
         v_pref, rho, heading64 = self.v_pref, self.max_rotation, torch.as_tensor(self.heading, dtype=torch.float64)
         cache: dict = {}
 
@@ -355,7 +359,7 @@ def build_guidance(terms: Iterable, obs: Observation, params: SimParams, v_pref:
         terms: `Term`s from `colson.guidance.parse_guidance` (taken as checked: this runs at every step), or
             (name, weight) pairs, which are parsed; names may repeat (their costs add).
         obs: the batch; uses robot_pos and the inputs of the terms' costs (`Cost.input`).
-        params: the simulator's parameters: dt and robot_radius.
+        params: the simulator's parameters: dt, robot_radius and holonomic_limit.
         v_pref: the policy's action scale (default params.robot_v_pref); it must match the mapping applied to
             the sampled action, so pass the policy's own.
         kinematics: the policy's (default params.kinematics): holonomic costs see Eq. (0), unicycle ones (0u)
@@ -395,7 +399,7 @@ def build_guidance(terms: Iterable, obs: Observation, params: SimParams, v_pref:
     if not active:
         return out
     if kinematics == "holonomic":
-        action = ActionMap(v_pref)
+        action = ActionMap(v_pref, box=params.holonomic_limit == "box")
     else:
         rho = params.max_rotation if max_rotation is None else max_rotation
         if isinstance(rho, bool) or not isinstance(rho, (int, float, np.floating, np.integer)) \

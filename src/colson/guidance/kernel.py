@@ -17,7 +17,8 @@ s0 = sqrt(abar_k), s1 = sqrt(1 - abar_k)):
 with v the term's `costs.ActionMap` of x0. Holonomic, v = action_to_velocity(x0) (Eq. (0) of
 `colson.guidance.costs`), u = v_pref x0:
 
-    dv/dx0 = v_pref I if |u| <= v_pref, else v_pref^2 (I - u u^T / |u|^2) / |u|
+    dv/dx0 = v_pref I if |u| <= v_pref, else v_pref^2 (I - u u^T / |u|^2) / |u|     (disc)
+    dv/dx0 = v_pref diag(c_0, c_1), v = clip(u, -v_pref, v_pref)                     (box, SimParams.holonomic_limit)
 
 Unicycle, Eq. (0u): v = s (cos phi, sin phi), s = v_pref (a_0 + 1) / 2, phi = theta + rho a_1, a = clip(x0, -1, 1),
 c_i = 1 where -1 <= x0_i <= 1 and 0 outside (the clip's derivative, as torch.clamp's):
@@ -57,7 +58,12 @@ from colson.nets.schedule import sample
 @nb.njit(cache=True, inline="always")
 def _velocity(x0a, x0b, v_pref, rotation, heading):
     """v of x0 and dv/dx0 as (va, vb, j00, j01, j10, j11), j_ij = dv_i/dx0_j: Eq. (0) (holonomic) where rotation
-    is NaN, else Eq. (0u) with rho = rotation and theta = heading."""
+    is NaN (the disc) or +inf (the box), else Eq. (0u) with rho = rotation and theta = heading."""
+    if rotation == math.inf:  # the box: each component clipped, as torch.clamp (its derivative 1 on the bounds)
+        ua, ub = v_pref * x0a, v_pref * x0b
+        ca = v_pref if -v_pref <= ua <= v_pref else 0.0
+        cb = v_pref if -v_pref <= ub <= v_pref else 0.0
+        return min(max(ua, -v_pref), v_pref), min(max(ub, -v_pref), v_pref), ca, 0.0, 0.0, cb
     if rotation != rotation:  # NaN: holonomic, j symmetric
         ua, ub = v_pref * x0a, v_pref * x0b
         n = math.sqrt(ua * ua + ub * ub)
@@ -171,7 +177,7 @@ _run, _grads = _compile(mish_mlp.sources_digest(mish_mlp, costs))
 
 def _terms(guidance, live: int) -> tuple:
     """The kernels' per-term arrays (kinds, weights, data, masks, consts, v_prefs, rotations, headings) of the
-    first `live` rows."""
+    first `live` rows; a holonomic term's rotation is NaN on the disc, +inf on the box (`_velocity`)."""
     names = tuple(COSTS)
     terms = []
     for fn, _ in guidance:
@@ -197,7 +203,8 @@ def _terms(guidance, live: int) -> tuple:
             np.ascontiguousarray([w for _, w in guidance], dtype=np.float64), data,
             np.ascontiguousarray(np.stack([t.mask for t in terms])[:, :live]), consts,
             np.array([t.action.v_pref for t in terms], np.float64),
-            np.array([t.action.max_rotation if t.action.unicycle else np.nan for t in terms], np.float64), headings)
+            np.array([t.action.max_rotation if t.action.unicycle else np.inf if t.action.box else np.nan
+                      for t in terms], np.float64), headings)
 
 
 def cost_gradient(guidance, x0) -> np.ndarray:

@@ -98,7 +98,8 @@ class Crowd:
 
         `state`'s arrays are overwritten with the next state (see the module docstring for why); the returned
         StepOut holds what the step produced besides it. Holonomic actions are world-frame velocities (m/s),
-        clipped radially to v_pref; unicycle actions are (speed, heading change), clipped to [-v_pref, v_pref]
+        bounded by v_pref as SimParams.holonomic_limit says (radially, or each component); unicycle actions are
+        (speed, heading change), clipped to [-v_pref, v_pref]
         and [-max_rotation, max_rotation].
         """
         p = self.params
@@ -108,7 +109,7 @@ class Crowd:
             raise ValueError(f"actions must have shape ({B}, 2); got {actions.shape}")
         holonomic = p.kinematics == "holonomic"
         clipped = np.empty((B, 2))
-        kernels.clip_actions(actions, p.robot_v_pref, p.max_rotation, holonomic, clipped)
+        kernels.clip_actions(actions, p.robot_v_pref, p.max_rotation, holonomic, p.holonomic_limit == "box", clipped)
         step_vel = np.empty((B, 2))
         new_theta = np.empty(B)
         kernels.robot_velocity(clipped, state.robot_theta, holonomic, step_vel, new_theta)

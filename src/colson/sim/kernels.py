@@ -152,8 +152,9 @@ def nearest_wall_point(px, py, segments):
 
 
 @njit(cache=True)
-def clip_actions(actions, v_pref, max_rotation, holonomic, out):
-    """Bound actions: holonomic speeds radially to v_pref; unicycle speed to [-v_pref, v_pref], rotation to +-max.
+def clip_actions(actions, v_pref, max_rotation, holonomic, box, out):
+    """Bound actions: holonomic velocities radially to v_pref (or, `box`, each component to +-v_pref); unicycle
+    speed to [-v_pref, v_pref], rotation to +-max.
 
     Raises on a non-finite action rather than letting NaN run into the crowd.
     """
@@ -161,11 +162,14 @@ def clip_actions(actions, v_pref, max_rotation, holonomic, out):
         ax, ay = actions[b, 0], actions[b, 1]
         if not (math.isfinite(ax) and math.isfinite(ay)):
             raise ValueError("actions must be finite; got NaN or inf")
-        if holonomic:
+        if holonomic and not box:
             speed = math.sqrt(ax * ax + ay * ay)
             if speed > v_pref:
                 ax = ax / speed * v_pref
                 ay = ay / speed * v_pref
+        elif holonomic:
+            ax = min(max(ax, -v_pref), v_pref)
+            ay = min(max(ay, -v_pref), v_pref)
         else:
             ax = min(max(ax, -v_pref), v_pref)
             ay = min(max(ay, -max_rotation), max_rotation)

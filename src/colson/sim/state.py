@@ -22,6 +22,7 @@ TARGET_SCENARIOS = ("companion", "corridor_companion")
 """Scenarios whose pedestrian 0 is a companion target."""
 HUMAN_MODELS = ("orca", "sf")
 KINEMATICS = ("holonomic", "unicycle")
+HOLONOMIC_LIMITS = ("disc", "box")
 SPLITS = ("train", "val", "test")
 SCENARIO_HUMANS = {"circle_crossing": 5, "square_crossing": 5, "corridor": 3, "companion": 5, "corridor_companion": 4}
 """The crowd each scenario is played with unless told otherwise (`SimParams.for_scenario`): the paper's Table III
@@ -206,6 +207,11 @@ class SimParams:
     """Whether pedestrians see and avoid the robot."""
     kinematics: str = "holonomic"
     """Robot kinematics: holonomic (action = world-frame velocity) or unicycle (speed and rotation)."""
+    holonomic_limit: str = "disc"
+    """Holonomic only: the velocities the robot can execute. disc: |v| <= robot_v_pref (a speed bound, what a
+    robot's controller enforces); box: |v_x|, |v_y| <= robot_v_pref each, up to sqrt(2) robot_v_pref on a
+    diagonal (the paper's code: the sampler's action box scaled to CrowdNav's unclipped ActionXY;
+    docs/decisions/025-holonomic-limit.md)."""
     dt: float = 0.25
     """Time step (s)."""
     time_limit: float = 30.0
@@ -226,7 +232,7 @@ class SimParams:
     human_radius: float = 0.3
     """Pedestrian radius (m)."""
     robot_v_pref: float = 1.0
-    """Robot's maximum speed (m/s); actions are clipped radially to it."""
+    """Robot's maximum speed (m/s): holonomic velocities are bounded as `holonomic_limit` says."""
     human_v_pref: float = 1.0
     """Pedestrians' preferred speed (m/s)."""
     companion_target_speed: float = 0.6
@@ -260,6 +266,10 @@ class SimParams:
         _check_choice("scenario", self.scenario, SCENARIOS)
         _check_choice("human_model", self.human_model, HUMAN_MODELS)
         _check_choice("kinematics", self.kinematics, KINEMATICS)
+        _check_choice("holonomic_limit", self.holonomic_limit, HOLONOMIC_LIMITS)
+        if self.kinematics != "holonomic" and self.holonomic_limit != "disc":
+            raise ValueError(f"holonomic_limit must be disc with {self.kinematics} kinematics (it bounds holonomic "
+                             f"velocities only); got {self.holonomic_limit!r}")
         if not (isinstance(self.num_humans, int) and not isinstance(self.num_humans, bool)
                 and 0 <= self.num_humans <= 200):
             raise ValueError(f"num_humans must be an integer in 0..200; got {self.num_humans!r}")

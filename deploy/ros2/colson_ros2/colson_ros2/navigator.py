@@ -14,8 +14,9 @@ Per control step (every `period` seconds, the simulator's dt of 0.25 s by defaul
    the simulator does: goal and pedestrians relative to the robot, pedestrian velocities relative to the
    robot's, the nearest wall point, the companion target's position one step ago.
 3. Sample the policy (with guidance when a term is on) and turn its action into a body-frame command for the
-   kinematics it was trained with (`conversions.action_to_body_twist`): a holonomic velocity bounded by
-   `v_pref`, or a unicycle's speed and turn rate. A non-finite policy output stops the robot (status
+   kinematics it was trained with (`conversions.action_to_body_twist`): a holonomic velocity bounded radially by
+   `v_pref` (a policy trained on the box robot too, SimParams.holonomic_limit: a real robot's speed bound is a
+   disc), or a unicycle's speed and turn rate. A non-finite policy output stops the robot (status
    non_finite_action): the last guard, should a finite input still overflow it.
 """
 
