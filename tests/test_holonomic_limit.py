@@ -1,5 +1,5 @@
 """The holonomic robot's velocity bound, SimParams.holonomic_limit: the disc |v| <= v_pref (default) or the box
-|v_x|, |v_y| <= v_pref of the paper's code, the same in the simulator, the action mapping, the guidance costs and
+|v_x|, |v_y| <= v_pref of a linear action map, the same in the simulator, the action mapping, the guidance costs and
 every command that builds episodes for a trained policy."""
 
 import math

@@ -102,8 +102,8 @@ def action_to_velocity(action: np.ndarray | torch.Tensor, v_pref: float, limit: 
     """Map algorithm actions a in [-1, 1]^2 to world-frame velocities (m/s).
 
     v = v_pref * a, bounded as the robot is (SimParams.holonomic_limit): disc, clipped radially to |v| <= v_pref
-    (the box's corners all map onto the disc's rim); box, each component clipped to +-v_pref (the paper's code).
-    The box [-1, 1]^2 is the algorithm's space (diffusion samplers clip to it); bounding here as the env does makes
+    (the box's corners all map onto the disc's rim); box, each component clipped to +-v_pref (the linear map of the
+    diffusion-RL codes). The box [-1, 1]^2 is the algorithm's space (diffusion samplers clip to it); bounding here as the env does makes
     the stored action and the executed velocity agree.
 
     Args:

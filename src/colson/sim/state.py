@@ -210,8 +210,8 @@ class SimParams:
     holonomic_limit: str = "disc"
     """Holonomic only: the velocities the robot can execute. disc: |v| <= robot_v_pref (a speed bound, what a
     robot's controller enforces); box: |v_x|, |v_y| <= robot_v_pref each, up to sqrt(2) robot_v_pref on a
-    diagonal (the paper's code: the sampler's action box scaled to CrowdNav's unclipped ActionXY;
-    docs/decisions/025-holonomic-limit.md)."""
+    diagonal (the sampler's action box scaled into CrowdNav's unclipped ActionXY, as the diffusion-RL codes the
+    paper builds on map actions; the paper states no bound: docs/decisions/025-holonomic-limit.md)."""
     dt: float = 0.25
     """Time step (s)."""
     time_limit: float = 30.0
