@@ -44,4 +44,13 @@ stages:
     episodes: 500
     split: test
     workers: 2
-report: [test]
+  # every seed's best checkpoint on the test cases: the paper-schedule rows (mean +/- std over the seeds)
+  - name: rows
+    methods: [{method: QSM-A (paper schedule), policy: "{out}/train/runs/qsm-a-seed{seed}/best.safetensors"}]
+    seeds: [0, 1, 2]
+    human_models: [orca, sf]
+    visibility: [visible, invisible]
+    episodes: 500
+    split: test
+    workers: 2
+report: [test, rows]
