@@ -178,6 +178,34 @@ def guidance_weights(policy: str) -> dict[str, float]:
     return {k: float(v) for k, v in found.items()}
 
 
+def export_policy(checkpoint: str | Path, out: str | Path, weights: dict[str, float] | None = None) -> Path:
+    """Write the policy of `checkpoint` (a run's best.safetensors, say) to `out` (.safetensors, sidecar beside it)
+    with its tuned guidance weights, {name: weight >= 0} chosen on the val split, which a bare guidance term then
+    takes: how a policy is shipped (into `colson.pretrained`) or handed on. The copy is written atomically and
+    loads as the original does; the weights replace any the original carried."""
+    from colson import checkpoint as ckpt
+    from colson.guidance import GUIDANCE_NAMES
+
+    out = Path(out)
+    if out.suffix != ".safetensors":
+        raise ValueError(f"out must be a .safetensors path; got {str(out)!r}")
+    weights = dict(weights or {})
+    for name, w in weights.items():
+        if name not in GUIDANCE_NAMES:
+            raise ValueError(f"guidance weight name must be one of {', '.join(GUIDANCE_NAMES)}; got {name!r}")
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+            raise ValueError(f"guidance weight {name} must be a finite number >= 0; got {w!r}")
+    state, meta, _ = ckpt.load(checkpoint)
+    if meta.get("kind") != "policy":
+        raise ValueError(f"{checkpoint}: not a policy checkpoint (kind {meta.get('kind')!r}); export a run's "
+                         f"best.safetensors")
+    meta = {k: v for k, v in meta.items() if k not in ("format_version", "tensor_bytes", "sha256", "has_replay",
+                                                          "state")}
+    meta[GUIDANCE_WEIGHTS_KEY] = {name: float(w) for name, w in weights.items()}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return ckpt.save(out, state, meta)
+
+
 def fill_guidance_weights(terms, policy: str) -> tuple[str, ...]:
     """The terms with each bare NAME given the policy's tuned weight ('wall' -> 'wall:300' for qsm-a); terms with
     a weight stay as written. Raises ValueError for a bare name the policy has no weight for."""
@@ -689,5 +717,5 @@ def train(algo: str | None = None, config_path=None, seed: int | None = None, ep
 
 __all__ = ["EvalSpec", "evaluate", "write_results", "format_table", "make_policy", "parse_guidance", "CORE_KEYS",
            "check_output_path", "check_seed", "STILL_SUFFIXES", "ANIMATION_SUFFIXES", "guidance_weights",
-           "fill_guidance_weights", "check_guidance_applies", "check_kinematics", "trained_kinematics",
+           "fill_guidance_weights", "export_policy", "check_guidance_applies", "check_kinematics", "trained_kinematics",
            "trained_holonomic_limit", "resolve_device", "DEVICES"]

@@ -333,6 +333,28 @@ def train_cmd(ctx, algo, config_path, seed, episodes, out, resume_dir, progress,
     click.echo(f"run folder: {path.parent} ({state})")
 
 
+@main.command("export")
+@click.argument("checkpoint", type=click.Path(dir_okay=False))
+@click.option("--out", type=click.Path(dir_okay=False), required=True,
+              help="The copy, a .safetensors path (its .json sidecar beside it).")
+@click.option("--guidance", multiple=True, callback=_guidance_option,
+              help="A tuned weight the copy carries, NAME:WEIGHT (chosen on val); repeat for several. A bare "
+                   "--guidance NAME given to eval or run with the copy takes it.")
+def export_cmd(checkpoint, out, guidance):
+    """Copy a trained policy with its tuned guidance weights: how a policy is shipped or handed on."""
+    from colson import api
+
+    try:
+        terms = api.parse_guidance(guidance)
+        if any(t.weight is None for t in terms):
+            raise ValueError("--guidance must give each weight as NAME:WEIGHT here; got "
+                             f"{', '.join(t.name for t in terms if t.weight is None)}")
+        path = api.export_policy(checkpoint, out, {t.name: t.weight for t in terms})
+    except USER_ERRORS as exc:
+        _fail(exc)
+    click.echo(f"wrote {path} (guidance weights: {api.guidance_weights(str(path)) or 'none'})")
+
+
 @main.command("grid")
 @click.argument("spec_path", type=click.Path(exists=True, dir_okay=False))
 @click.option("--out", type=click.Path(file_okay=False), default=None,
