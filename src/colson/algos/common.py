@@ -103,8 +103,8 @@ def action_to_velocity(action: np.ndarray | torch.Tensor, v_pref: float, limit: 
 
     v = v_pref * a, bounded as the robot is (SimParams.holonomic_limit): disc, clipped radially to |v| <= v_pref
     (the box's corners all map onto the disc's rim); box, each component clipped to +-v_pref (the linear map of the
-    diffusion-RL codes). The box [-1, 1]^2 is the algorithm's space (diffusion samplers clip to it); bounding here as the env does makes
-    the stored action and the executed velocity agree.
+    diffusion-RL codes). The box [-1, 1]^2 is the algorithm's space (diffusion samplers clip to it); bounding here
+    as the env does makes the stored action and the executed velocity agree.
 
     Args:
         action: (B, 2) actions in [-1, 1].
