@@ -181,7 +181,8 @@ def run_cmd(out, episodes, device):
     try:
         api.resolve_device(device, "run")
         out = api.check_output_path(out, "--out", folder=True)
-        result, records = api.evaluate(api.EvalSpec(episodes=episodes), progress=True)
+        sim = _sim_params(api.DEFAULT_POLICY, "circle_crossing", "orca", True, None, None)  # the policy's robot
+        result, records = api.evaluate(api.EvalSpec(sim=sim, episodes=episodes), progress=True)
     except USER_ERRORS as exc:
         _fail(exc)
     click.echo(f"{api.DEFAULT_POLICY} | circle_crossing | 5 orca pedestrians | robot visible | "
