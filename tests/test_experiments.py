@@ -125,6 +125,12 @@ def test_an_experiment_runs_its_stages_resumes_and_reuses_its_selection(tmp_path
     again = runner.invoke(main, ["grid", str(path), "--local"])
     assert again.exit_code == 0, again.output
     assert again.output.count("skipped (result present)") == 2 and "0 run" in again.output
+    spec["stages"][0]["corridor_widths"] = [4.0, 6.0, 5.0]  # a candidate added since: the choice is not reused
+    path.write_text(yaml.safe_dump(spec))
+    widened = runner.invoke(main, ["grid", str(path), "--local"])
+    assert widened.exit_code != 0 and "widest.json: the selection was made among other results (2 candidates " \
+        "then, 3 now); delete the file to choose anew" in widened.output, widened.output
+    assert json.loads((out / "widest.json").read_text()) == record
 
 
 def test_every_shipped_experiment_spec_expands():

@@ -27,7 +27,8 @@ fields (corridor_width, corridor_clearance). Later stages refer to a selection a
 guidance terms are spliced into the list that holds the placeholder, a policy replaces it) or "{NAME.FIELD}" (one
 field of the chosen candidate: policy, method, guidance, corridor_width, corridor_clearance); "{out}" anywhere in
 a string is the experiment's results folder. A selection is made once: its file is reused on a rerun, so a rerun
-resumes the later stages instead of choosing again (delete the file to choose anew).
+resumes the later stages instead of choosing again, and only while its candidates' results are those it was made
+among (a seed trained since is an error: delete the file to choose anew).
 
 `report: [STAGE, ...]` beside `stages` names the eval stages whose results make the experiment's tables and figures:
 once they are all done, `colson report` on those folders, read as one, writes OUT/report/.
@@ -313,10 +314,12 @@ def run_experiment(experiment: Experiment, out: str | os.PathLike, local: bool =
     for stage in stages:
         if stage.selection is not None:
             path = out / f"{stage.name}.json"
+            fresh = select(stage.selection, [(grids[s], out / s) for s in stage.selection.sources])
             if path.is_file():
                 record = json.loads(path.read_text())
+                _check_same_candidates(record, fresh, path)
             else:
-                record = select(stage.selection, [(grids[s], out / s) for s in stage.selection.sources])
+                record = fresh
                 atomic_write_json(path, record)
             chosen[stage.name] = record
             echo(f"stage {stage.name}: chose {json.dumps(record['chosen'])} -> {path}")
@@ -338,6 +341,17 @@ def run_experiment(experiment: Experiment, out: str | os.PathLike, local: bool =
 
 def _cells(grid: Grid) -> str:
     return f"{len(grid.cells)} cell{'' if len(grid.cells) == 1 else 's'}"
+
+
+def _check_same_candidates(stored: dict, fresh: dict, path: Path) -> None:
+    """A stored selection is reused only over the results it was made among: when the source stages now hold
+    others (a seed trained since, a cell re-made), choosing again could pick differently, so it is an error."""
+    was, now = stored.get("candidates", []), json.loads(json.dumps(fresh["candidates"]))
+    if was != now:
+        what = (f"{len(was)} candidates then, {len(now)} now" if len(was) != len(now)
+                else "its candidates' results differ")
+        raise GridError(f"{path}: the selection was made among other results ({what}); delete the file to "
+                        f"choose anew")
 
 
 def dry_run(experiment: Experiment, out: str | os.PathLike) -> list[str]:
