@@ -273,7 +273,7 @@ def test_options_that_cannot_apply_are_refused_before_any_episode(tmp_path):
                  "guidance companion needs a companion target", f"got scenario {scenario}")
     _refused(["render", "--guidance", "wall", "--out", png], "guidance wall needs walls")
     _refused(["eval", "--kinematics", "unicycle", "--episodes", "1"],
-             "kinematics must be holonomic for 'qsm-a', which was trained with it", "got unicycle")
+             "kinematics must be holonomic for 'qsm-a-crowd', which was trained with it", "got unicycle")
     _refused(["render", "--policy", "qsm", "--kinematics", "unicycle", "--out", png], "kinematics must be holonomic")
     assert list(tmp_path.iterdir()) == []
     res = CliRunner().invoke(main, ["eval", "--policy", "orca", "--kinematics", "unicycle", "--episodes", "1",

@@ -27,7 +27,10 @@ from colson.io import atomic_write_json, atomic_write_text
 from colson.sim.state import MAX_SEED, SPLIT_SIZE, SPLITS, SimParams
 
 BUILTIN_POLICIES = {"orca": OrcaRobot, "constant_velocity": ConstantVelocityRobot}
-DEFAULT_POLICY = "qsm-a"
+DEFAULT_POLICY = "qsm-a-crowd"
+"""The policy `colson run`, eval and render take without --policy, and the ROS 2 node's default: the one for
+deployment, trained among 5-20 pedestrians of both models, visible and invisible (docs/RESULTS.md, "A crowd
+policy"); the paper-protocol `qsm-a` is what the paper's tables compare."""
 DEFAULT_ALGO = "qsm-a"
 """What `colson train` trains without --algo or --config."""
 DEVICES = ("cpu", "cuda", "auto")

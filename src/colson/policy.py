@@ -346,7 +346,7 @@ def available_policies() -> list[str]:
 
 
 def load_policy(name_or_path: str | Path, seed: int = 0) -> DiffusionPolicy | GaussianPolicy:
-    """Load a shipped policy by name (qsm-a, qsm, qsm-a-unicycle: `SHIPPED`) or any checkpoint by path.
+    """Load a shipped policy by name (qsm-a, qsm-a-crowd, qsm, qsm-a-unicycle: `SHIPPED`) or any checkpoint by path.
 
     Raises:
         FileNotFoundError: an unknown name or a missing file, listing the names that are available.

@@ -99,8 +99,9 @@ def _check_number(cfg, name: str, minimum: float, strict: bool, what: str) -> No
 class NavigatorConfig:
     """Node parameters that shape the command (topics and frames live in the node)."""
 
-    policy: str = "qsm-a"
-    """Shipped policy name (qsm-a, qsm) or path of a .safetensors checkpoint of a diffusion policy."""
+    policy: str = "qsm-a-crowd"
+    """Shipped policy name (qsm-a-crowd, the default for deployment; qsm-a, qsm, qsm-a-unicycle) or path of a
+    .safetensors checkpoint of a diffusion policy."""
     v_pref: float = 1.0
     """Speed bound (m/s) of the command; the policy's own bound (its training v_pref) applies as well."""
     guidance: str = ""
@@ -132,7 +133,8 @@ class NavigatorConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.policy, str) and self.policy):
-            raise ValueError(f"policy must be a shipped name (qsm-a, qsm) or a .safetensors path; got {self.policy!r}")
+            raise ValueError(f"policy must be a shipped name (qsm-a-crowd, qsm-a, qsm, qsm-a-unicycle) or a "
+                             f".safetensors path; got {self.policy!r}")
         for name in ("v_pref", "period", "stale_timeout", "goal_tolerance", "max_pedestrian_speed", "track_timeout"):
             _check_number(self, name, 0.0, True, "a finite number > 0")
         read_guidance(self.guidance)

@@ -3,10 +3,11 @@
 /**/colson_navigator:  # in any namespace
   ros__parameters:
     autostart: true            # (start-up) configure and activate at start; false under a lifecycle manager
-    policy: qsm-a              # (configure) shipped name (qsm-a, qsm) or path of a .safetensors checkpoint
+    policy: qsm-a-crowd        # (configure) shipped name (qsm-a-crowd, qsm-a, qsm, qsm-a-unicycle) or the path
+                               #   of a .safetensors checkpoint
     v_pref: 1.0                # (dynamic) m/s, bound of the commanded speed
     guidance: ""               # (dynamic) NAME[:WEIGHT] terms, e.g. "wall companion:60"; a bare NAME takes the
-                               #   policy's tuned weight (qsm-a: wall 300, companion 60); "" for none
+                               #   policy's tuned weight (qsm-a-crowd: wall 300, companion 40); "" for none
     guided_sampler: compiled   # (dynamic) compiled (~3 ms per guided action) or torch (autograd, ~90 ms)
     guidance_samples: 1        # (dynamic) guided chains per action, the lowest-cost one executed
     period: 0.25               # (configure) s, the simulator's dt
