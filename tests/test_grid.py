@@ -79,9 +79,8 @@ def test_scenario_default_crowd_and_a_single_value_for_a_list():
     ({"methods": ["orca"], "seeds": []}, "at least one value"),
     ({"methods": [{"name": "x", "policy": "orca"}]}, "keys method, policy"),
     ({"methods": ["runs/a/best.safetensors"]}, "needs a display name"),
-    ({"methods": ["qsm_a"]}, "one of orca, constant_velocity, qsm-a, qsm-a-crowd, qsm, qsm-a-unicycle or a checkpoint path ending "
-                             "in .safetensors; "
-                             "got 'qsm_a'"),
+    ({"methods": ["qsm_a"]}, "one of orca, constant_velocity, qsm-a, qsm-a-crowd, qsm, qsm-a-unicycle or a "
+                             "checkpoint path ending in .safetensors; got 'qsm_a'"),
     ({"methods": [{"method": "A", "policy": "runs/a/best"}]}, "ending in .safetensors; got 'runs/a/best'"),
     ({"methods": ["qsm-a"], "guidance": [["walls"]]}, "wall, companion"),
     ({"methods": ["orca"], "guidance": [["wall"]]}, "no cells"),

@@ -52,13 +52,9 @@ def test_the_simulator_moves_a_diagonal_command_as_the_limit_allows(limit, speed
 
 @pytest.fixture(scope="module")
 def box_policy(tmp_path_factory):
-    from tests.test_training import TINY
+    from tests.test_training import train_tiny
 
-    from colson import training
-    from colson.config import replace
-    torch.set_num_threads(1)
-    cfg = replace(TINY, **{"sim.holonomic_limit": "box", "num_episodes": 16, "val_every_episodes": 16})
-    return training.train(cfg, tmp_path_factory.mktemp("box") / "run", progress=False)
+    return train_tiny(tmp_path_factory.mktemp("box"), **{"sim.holonomic_limit": "box"})
 
 
 def test_a_box_policy_runs_on_its_own_robot_only(box_policy):

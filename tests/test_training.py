@@ -38,6 +38,15 @@ TINY = TrainConfig(
 )
 
 
+def train_tiny(folder: Path, **changes) -> Path:
+    """A 16-episode TINY run in `folder` with `changes` (dotted TrainConfig keys); its best.safetensors."""
+    from colson.config import replace
+
+    torch.set_num_threads(1)
+    cfg = replace(TINY, **{"num_episodes": 16, "val_every_episodes": 16, **changes})
+    return training.train(cfg, folder / "run", progress=False)
+
+
 def _rows(path):
     with open(path) as f:
         return list(csv.DictReader(f))

@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-import torch
 from click.testing import CliRunner
 
 from colson import api
@@ -51,13 +50,9 @@ def test_the_simulator_and_world_observation_see_a_unicycle_robot_alike():
 
 @pytest.fixture(scope="module")
 def unicycle_policy(tmp_path_factory):
-    from tests.test_training import TINY
+    from tests.test_training import train_tiny
 
-    from colson import training
-    from colson.config import replace
-    torch.set_num_threads(1)
-    cfg = replace(TINY, **{"sim.kinematics": "unicycle", "num_episodes": 16, "val_every_episodes": 16})
-    return training.train(cfg, tmp_path_factory.mktemp("uni") / "run", progress=False)
+    return train_tiny(tmp_path_factory.mktemp("uni"), **{"sim.kinematics": "unicycle"})
 
 
 def test_a_unicycle_policy_trains_acts_with_bounded_commands_and_refuses_holonomic_runs(unicycle_policy):
