@@ -99,8 +99,7 @@ class Crowd:
         `state`'s arrays are overwritten with the next state (see the module docstring for why); the returned
         StepOut holds what the step produced besides it. Holonomic actions are world-frame velocities (m/s),
         bounded by v_pref as SimParams.holonomic_limit says (radially, or each component); unicycle actions are
-        (speed, heading change), clipped to [-v_pref, v_pref]
-        and [-max_rotation, max_rotation].
+        (speed, heading change), clipped to [-v_pref, v_pref] and [-max_rotation, max_rotation].
         """
         p = self.params
         B = state.batch_size
