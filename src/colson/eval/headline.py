@@ -1,17 +1,24 @@
-"""The README's headline table: the shipped QSM-A beside the paper's QSM-A in each of Tables I-IV.
+"""The README's headline table: the shipped policies beside the paper's QSM-A in each of Tables I-IV.
 
-`colson report` writes it to REPORT/headline.md from the shipped policy's result files (config.policy "qsm-a",
-sampling seed 0, one guided chain) wherever the folders it reads hold all six; for the README they are the test
-stages of experiments/shipped.yaml and experiments/guidance.yaml (`SOURCES`), and tests/eval/test_headline.py checks
-that the README's copy, between the markers below, is what they give.
+`colson report` writes it to REPORT/headline.md from the shipped policies' result files (`SHIPPED_ROWS`: qsm-a's
+by its name, qsm-a-crowd's by its experiment's method label; sampling seed 0, one guided chain) wherever the folders
+it reads hold all twelve; for the README they are the test stages of experiments/shipped.yaml,
+experiments/guidance.yaml and experiments/crowd.yaml (`SOURCES`), and tests/eval/test_headline.py checks that the
+README's copy, between the markers below, is what they give.
 """
 
 from __future__ import annotations
 
 from colson.eval.report import Result
 
-SOURCES = ("experiments/shipped/circle", "experiments/guidance/hallway", "experiments/guidance/companion-test")
+SOURCES = ("experiments/shipped/circle", "experiments/guidance/hallway", "experiments/guidance/companion-test",
+           "experiments/crowd/test", "experiments/crowd/hallway", "experiments/crowd/companion-test")
 """The folders of the README's headline table, relative to the repository."""
+
+SHIPPED_ROWS = (("qsm-a", lambda c: c.policy == "qsm-a"),
+                ("qsm-a-crowd", lambda c: c.method == "QSM-A (crowds)"))
+"""Each shipped policy of the table and how its result files are known: qsm-a's name the policy; qsm-a-crowd's are
+experiments/crowd.yaml's test stages, run on the checkpoint its `ship` stage chose (the one shipped)."""
 
 README_OUT = "experiments/report"
 
@@ -38,10 +45,10 @@ PAPER_QSM_A = {
 """The paper's QSM-A rows (Tables I-II: with annealing; Tables III-IV: with guidance)."""
 
 
-def _shipped(results: list[Result], table: str, condition: str) -> Result | None:
+def _shipped(results: list[Result], table: str, condition: str, is_policy) -> Result | None:
     def fits(r: Result) -> bool:
         c = r.config
-        if c.policy != "qsm-a" or c.eval_seed != 0 or c.first_case != 0 or c.episodes != 500:
+        if not is_policy(c) or c.eval_seed != 0 or c.first_case != 0 or c.episodes != 500:
             return False
         if table in ("I", "II"):
             return (c.scenario == "circle_crossing" and c.humans == 5 and c.guidance is None
@@ -59,26 +66,28 @@ def _shipped(results: list[Result], table: str, condition: str) -> Result | None
 def headline_markdown(results: list[Result], dirs=SOURCES, out=README_OUT) -> str:
     """The table (Markdown), or "" when a row's result is missing or ambiguous; `dirs`, the folders read, and
     `out`, the report folder, are named in its markers and note."""
-    lines = ["| Table | condition | success [%] ↑ | collision [%] ↓ | exec. time [s] ↓ | return ↑ | task metric |",
-             "|:-:|:--|:-:|:-:|:-:|:-:|:--|"]
+    lines = ["| Table | condition | policy | success [%] ↑ | collision [%] ↓ | exec. time [s] ↓ | return ↑ | "
+             "task metric |", "|:-:|:--|:--|:-:|:-:|:-:|:-:|:--|"]
     for (table, condition), (success, collision, time, ret, extra) in PAPER_QSM_A.items():
-        r = _shipped(results, table, condition)
-        if r is None:
-            return ""
-        m = r.metrics
-        if table == "III":
-            cond = f"{condition} ({r.config.guidance})"
-            task = f"wall collisions {100 * m['wall_collision_rate']:.1f} % (paper {extra[1]:.1f} %)"
-        elif table == "IV":
-            cond = f"{condition} ({r.config.guidance})"
-            task = f"Fréchet distance {m['frechet_distance']:.2f} m (paper {extra[1]:.2f} m)"
-        else:
-            cond, task = condition, ""
-        lines.append(f"| {table} | {cond} | {100 * m['success_rate']:.2f} ({success:.2f}) | "
-                     f"{100 * m['collision_rate']:.2f} ({collision:.2f}) | {m['nav_time']:.2f} ({time:.2f}) | "
-                     f"{m['avg_return']:.3f} ({ret:.3f}) | {task} |")
+        for name, is_policy in SHIPPED_ROWS:
+            r = _shipped(results, table, condition, is_policy)
+            if r is None:
+                return ""
+            m = r.metrics
+            if table == "III":
+                cond = f"{condition} ({r.config.guidance})"
+                task = f"wall collisions {100 * m['wall_collision_rate']:.1f} % (paper {extra[1]:.1f} %)"
+            elif table == "IV":
+                cond = f"{condition} ({r.config.guidance})"
+                task = f"Fréchet distance {m['frechet_distance']:.2f} m (paper {extra[1]:.2f} m)"
+            else:
+                cond, task = condition, ""
+            lines.append(f"| {table} | {cond} | {name} | {100 * m['success_rate']:.2f} ({success:.2f}) | "
+                         f"{100 * m['collision_rate']:.2f} ({collision:.2f}) | {m['nav_time']:.2f} ({time:.2f}) | "
+                         f"{m['avg_return']:.3f} ({ret:.3f}) | {task} |")
     where = ", ".join(f"`{d}`" for d in dirs)
-    note = ("The shipped QSM-A on the paper's 500 test cases (5 pedestrians in Tables I-II; the paper's QSM-A in "
-            f"brackets). Collision counts pedestrians and walls. Rows from {where}; every table with its commands in "
+    note = ("The shipped policies on the paper's 500 test cases (5 pedestrians in Tables I-II; the paper's QSM-A in "
+            "brackets): qsm-a, trained as the paper's, and qsm-a-crowd, trained among 5-20 pedestrians (the default). "
+            f"Collision counts pedestrians and walls. Rows from {where}; every table with its commands in "
             "docs/RESULTS.md.")
     return "\n".join([begin_marker(dirs, out), *lines, "", note, END])
