@@ -71,7 +71,7 @@ def test_a_box_policy_runs_on_its_own_robot_only(box_policy):
     with pytest.raises(ValueError, match="holonomic_limit must be disc for"):
         api.evaluate(api.EvalSpec(policy="qsm-a", sim=BOX, episodes=1))
     r = CliRunner().invoke(main, ["eval", "--policy", str(box_policy), "--episodes", "1", "--no-progress"])
-    assert r.exit_code == 0 and "| circle_crossing |" in r.output, r.output  # the policy's own robot
+    assert r.exit_code == 0 and "| robot visible | box robot (|vx|, |vy| <= v_pref) |" in r.output, r.output
     r = CliRunner().invoke(main, ["eval", "--policy", str(box_policy), "--episodes", "1", "--no-progress",
                                   "--scenario", "corridor", "--guidance", "wall:300"])
     assert r.exit_code == 0, r.output  # guidance maps its actions onto the box too

@@ -153,7 +153,8 @@ def eval_cmd(policy, scenario, human_model, visible, humans, kinematics, corrido
     except USER_ERRORS as exc:
         _fail(exc)
     vis = "visible" if visible else "invisible"
-    click.echo(f"{spec.policy} | {scenario} | {spec.sim.num_humans} {human_model} pedestrians | robot {vis} | "
+    box = " | box robot (|vx|, |vy| <= v_pref)" if spec.sim.holonomic_limit == "box" else ""
+    click.echo(f"{spec.policy} | {scenario} | {spec.sim.num_humans} {human_model} pedestrians | robot {vis}{box} | "
                f"{split} cases {first_case}..{first_case + episodes - 1}")
     click.echo(api.format_table(result))  # shown before any file is written, so a failing write loses nothing
     try:
