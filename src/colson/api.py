@@ -152,6 +152,11 @@ def _policy_file(policy: str) -> Path | None:
     return path if path.suffix == ".safetensors" and path.is_file() else None
 
 
+def _is_weight(value) -> bool:
+    """A guidance weight: a finite number >= 0 (not a bool)."""
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
+
+
 def guidance_weights(policy: str) -> dict[str, float]:
     """The tuned guidance weights a policy carries in its checkpoint's sidecar (key GUIDANCE_WEIGHTS_KEY), which a
     bare guidance term takes: {} for a policy without them, a rollout policy or a path with no checkpoint.
@@ -172,9 +177,7 @@ def guidance_weights(policy: str) -> dict[str, float]:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return {}  # load_policy refuses the file
     found = meta.get(GUIDANCE_WEIGHTS_KEY, {}) if isinstance(meta, dict) else {}
-    ok = isinstance(found, dict) and all(
-        k in GUIDANCE_NAMES and not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-        and v >= 0 for k, v in found.items())
+    ok = isinstance(found, dict) and all(k in GUIDANCE_NAMES and _is_weight(v) for k, v in found.items())
     if not ok:
         raise CheckpointError(f"{sidecar_path(path)}: {GUIDANCE_WEIGHTS_KEY} must map guidance names "
                               f"({', '.join(GUIDANCE_NAMES)}) to finite numbers >= 0; got {found!r}")
@@ -196,7 +199,7 @@ def export_policy(checkpoint: str | Path, out: str | Path, weights: dict[str, fl
     for name, w in weights.items():
         if name not in GUIDANCE_NAMES:
             raise ValueError(f"guidance weight name must be one of {', '.join(GUIDANCE_NAMES)}; got {name!r}")
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+        if not _is_weight(w):
             raise ValueError(f"guidance weight {name} must be a finite number >= 0; got {w!r}")
     state, meta, _ = ckpt.load(checkpoint)
     if meta.get("kind") != "policy":
